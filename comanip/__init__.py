@@ -1,0 +1,51 @@
+"""comanip: a person and a robot moving a heavy cart together, and learning how to share it.
+
+Public API::
+
+    import comanip
+    cfg = comanip.compose(["agent=fixed_max", "id=4"])
+    env = comanip.make_env(cfg, batch_size=64)
+    plant = comanip.make_plant(cfg)
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from omegaconf import DictConfig
+
+__version__ = "0.1.0"
+CONF_DIR = Path(__file__).parent / "conf"
+
+__all__ = ["CONF_DIR", "compose", "make_env", "make_plant", "__version__"]
+
+
+def compose(overrides: list[str] | None = None, *, check: bool = True) -> DictConfig:
+    """Compose the package's own configs with Hydra overrides, no Hydra app needed.
+
+    With ``check`` the value rules are enforced too (see :func:`comanip.config.validate`).
+    """
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+
+    from comanip.config import validate
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3", job_name="comanip"):
+        cfg = hydra_compose(config_name="config", overrides=list(overrides or []))
+    if check:
+        validate(cfg)
+    return cfg
+
+
+def make_env(cfg: DictConfig, batch_size: int = 1, **kwargs):
+    """The batched co-manipulation env (a TorchRL ``EnvBase``) for a composed config."""
+    from comanip.env import make_env as _make_env
+
+    return _make_env(cfg, batch_size=batch_size, **kwargs)
+
+
+def make_plant(cfg: DictConfig):
+    """The discretized admittance + robot + cart model for a composed config."""
+    from comanip.plant import make_plant as _make_plant
+
+    return _make_plant(cfg)

@@ -1,0 +1,31 @@
+# The one primary config shared by every command (collect, evaluate, train, ...).
+defaults:
+  - config_schema
+  - plant: ur5_cart
+  - task: fitts
+  - panel: six_subjects
+  - human: parametric
+  - intent: none
+  - schedule: sigmoid
+  - env: decisions
+  - agent: fixed_nom
+  - eval: default
+  - logger: csv
+  - paths: default
+  - experiment: null
+  - _self_
+
+id: 6
+seed: 0
+
+hydra:
+  job:
+    chdir: false
+    config:
+      override_dirname:
+        exclude_keys: [seed]
+  run:
+    dir: outputs/${hydra.job.name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  sweep:
+    dir: outputs/multirun/${hydra.job.name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.override_dirname}/seed=${seed}

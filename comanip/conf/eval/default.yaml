@@ -1,0 +1,3 @@
+defaults:
+  - /schema/eval/eval@_here_
+  - _self_

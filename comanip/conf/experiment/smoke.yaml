@@ -1,0 +1,4 @@
+# @package _global_
+# A few episodes, for a quick look that everything runs.
+eval:
+  episodes: 8

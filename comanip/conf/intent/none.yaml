@@ -1,0 +1,5 @@
+# No intent estimator: K_HII = 0, so an adaptive schedule holds G_nom.
+defaults:
+  - /schema/intent/intent@_here_
+  - _self_
+kind: none

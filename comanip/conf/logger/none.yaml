@@ -1,0 +1,4 @@
+defaults:
+  - /schema/logger/logger@_here_
+  - _self_
+kind: none

@@ -1,0 +1,320 @@
+"""Typed configuration: one dataclass schema per config group, registered in Hydra's ConfigStore.
+
+Every YAML option in ``comanip/conf/<group>/`` starts from its schema (``defaults:
+[/schema/<group>/<name>@_here_]``), so a value of the wrong type fails at composition with
+the full key named by OmegaConf. Value rules (ranges, cross-field orderings) are checked when
+the composed config becomes an object (:func:`validate`), and every message names its key.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, DictConfig, OmegaConf
+
+FITTS_IDS = (4, 6)
+
+
+class ConfigError(ValueError):
+    """A config value is out of range; the message starts with the full key."""
+
+    def __init__(self, key: str, message: str):
+        self.key = key
+        super().__init__(f"{key}: {message}")
+
+
+def _check(ok: bool, key: str, message: str) -> None:
+    if not ok:
+        raise ConfigError(key, message)
+
+
+def _positive(obj: Any, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        _check(value > 0, name, f"must be > 0, got {value}")
+
+
+def _range(obj: Any, name: str) -> None:
+    lo, hi = getattr(obj, name)
+    _check(lo <= hi, name, f"range [lo, hi] needs lo <= hi, got [{lo}, {hi}]")
+
+
+# --------------------------------------------------------------------------- plant
+@dataclass
+class PlantConfig:
+    """Admittance K/(tau s + 1) scaled by G_H, robot velocity loop with delay, cart on a rail."""
+
+    dt: float = 0.008  # 125 Hz control and sample rate
+    K: float = 0.01  # admittance gain, m/(N s)
+    tau: float = 0.4  # admittance time constant, s
+    G_min: float = 0.33
+    G_nom: float = 1.0
+    G_max: float = 2.68
+    wn: float = 25.0  # robot velocity loop natural frequency, rad/s (DESIGN.md section 3)
+    zeta: float = 0.8
+    delay: float = 0.016  # command-to-motion delay, s; rounded to whole ticks
+    cart_mass: float = 26.0  # kg
+    viscous_friction: float = 6.0  # rail, N s/m
+    coulomb_friction: float = 1.5  # rail, N
+    coulomb_eps: float = 0.005  # m/s, smooths sign(v) so F_r stays continuous at rest
+
+    def validate(self) -> None:
+        _positive(self, "dt", "K", "tau", "G_min", "G_nom", "G_max", "wn", "zeta", "cart_mass")
+        _check(self.delay >= 0, "delay", f"must be >= 0, got {self.delay}")
+        _check(self.viscous_friction >= 0, "viscous_friction", "must be >= 0")
+        _check(self.coulomb_friction >= 0, "coulomb_friction", "must be >= 0")
+        _check(
+            self.G_min < self.G_nom < self.G_max,
+            "G_min",
+            f"needs G_min < G_nom < G_max, got {self.G_min}, {self.G_nom}, {self.G_max}",
+        )
+
+
+# --------------------------------------------------------------------------- task
+@dataclass
+class TaskConfig:
+    """Fitts reach-and-park: distance D, zone width W = D / (2^ID - 1), hold to succeed."""
+
+    D: float = 0.40  # m
+    hold_time: float = 2.0  # s held in the zone for success
+    time_limit: float = 15.0  # s, then the episode is truncated
+
+    def validate(self) -> None:
+        _positive(self, "D", "hold_time", "time_limit")
+        _check(self.hold_time < self.time_limit, "hold_time", "must be shorter than time_limit")
+
+
+# --------------------------------------------------------------------------- panel
+@dataclass
+class PanelConfig:
+    """The synthetic subject panel: each subject draws its parameters uniformly from a range."""
+
+    seed: int = 0
+    n_subjects: int = 6
+    fitts_a: list[float] = field(default_factory=lambda: [0.9, 1.3])  # s
+    fitts_b: list[float] = field(default_factory=lambda: [0.2, 0.3])  # s / bit
+    speed_gain_exp: list[float] = field(default_factory=lambda: [0.10, 0.22])  # T ~ G^-exp
+    reaction_delay: list[float] = field(default_factory=lambda: [0.08, 0.14])  # s
+    stiffness: list[float] = field(default_factory=lambda: [120.0, 250.0])  # N/m
+    damping: list[float] = field(default_factory=lambda: [50.0, 80.0])  # N s/m
+    compensation: list[float] = field(default_factory=lambda: [0.6, 0.85])  # impedance ~ G^-c
+    ff_accuracy: list[float] = field(default_factory=lambda: [0.8, 0.95])  # internal model
+    gain_bias: list[float] = field(default_factory=lambda: [0.9, 1.1])  # perceived / true G
+    gain_perception_tau: list[float] = field(default_factory=lambda: [0.2, 0.5])  # s
+    aim_error: list[float] = field(default_factory=lambda: [0.008, 0.014])  # sd, fraction of D
+    correction_time: list[float] = field(default_factory=lambda: [0.35, 0.55])  # s
+    noise_sd: list[float] = field(default_factory=lambda: [0.04, 0.07])  # signal-dependent
+    noise_floor: list[float] = field(default_factory=lambda: [0.6, 1.0])  # N
+    tremor_amp: list[float] = field(default_factory=lambda: [0.3, 0.6])  # N
+    tremor_freq: list[float] = field(default_factory=lambda: [8.0, 11.0])  # Hz
+    force_limit: list[float] = field(default_factory=lambda: [60.0, 85.0])  # N
+    noise_cutoff: float = 6.0  # Hz, motor noise bandwidth
+
+    def validate(self) -> None:
+        _check(self.n_subjects >= 1, "n_subjects", "must be >= 1")
+        _positive(self, "noise_cutoff")
+        for name in self.ranges():
+            _range(self, name)
+
+    @staticmethod
+    def ranges() -> tuple[str, ...]:
+        return (
+            "fitts_a", "fitts_b", "speed_gain_exp", "reaction_delay", "stiffness", "damping",
+            "compensation", "ff_accuracy", "gain_bias", "gain_perception_tau", "aim_error",
+            "correction_time", "noise_sd", "noise_floor", "tremor_amp", "tremor_freq",
+            "force_limit",
+        )  # fmt: skip
+
+
+# --------------------------------------------------------------------------- human
+@dataclass
+class ParametricHumanConfig:
+    """The synthetic person of DESIGN.md section 3; its parameters come from ``panel``."""
+
+    kind: str = "parametric"
+
+    def validate(self) -> None:
+        _check(self.kind == "parametric", "kind", "must be 'parametric' for this schema")
+
+
+# --------------------------------------------------------------------------- intent
+@dataclass
+class IntentConfig:
+    kind: str = "none"  # none: K_HII = 0 (the schedule then holds G_nom)
+    window: int = 40  # ticks of (v, F_h) the estimator reads
+    checkpoint: str = "auto"
+
+    def validate(self) -> None:
+        _check(self.kind in ("none",), "kind", f"unknown intent estimator '{self.kind}'")
+        _check(self.window >= 1, "window", "must be >= 1")
+
+
+# --------------------------------------------------------------------------- schedule
+@dataclass
+class ScheduleConfig:
+    """G_H = G_min + (G_max - G_min) sigmoid(alpha I + beta), I = integral of c a K_HII dt."""
+
+    c: float = 1.0
+    alpha: float = 3.0
+    I_lim: float = 2.0
+
+    def validate(self) -> None:
+        _positive(self, "alpha", "I_lim")
+
+
+# --------------------------------------------------------------------------- env
+@dataclass
+class EnvConfig:
+    decision_ticks: int = 40  # ticks per agent decision (one env step)
+    obs_ticks: int = 10  # ticks of (v, F_h, G_H, K_HII) in the agent's observation
+    multipliers: list[float] = field(default_factory=lambda: [5.0, 2.0, 1.0, 0.5, 0.2])
+    record: bool = False  # keep every tick (x, v, F_h, F_r, G_H, K_HII, d2t) for analysis
+    jerk_cutoff: float = 10.0  # Hz, first-order low-pass on v before differencing for jerk
+
+    def validate(self) -> None:
+        _check(self.decision_ticks >= 1, "decision_ticks", "must be >= 1")
+        _check(
+            1 <= self.obs_ticks <= self.decision_ticks,
+            "obs_ticks",
+            f"must be in [1, decision_ticks={self.decision_ticks}], got {self.obs_ticks}",
+        )
+        _check(len(self.multipliers) >= 1, "multipliers", "needs at least one multiplier")
+        _check(1.0 in self.multipliers, "multipliers", "must contain 1.0 (the ANN-only action)")
+        _positive(self, "jerk_cutoff")
+
+
+@dataclass
+class RewardConfig:
+    """r = -(w P + (1 - w) J) over each decision chunk, P and J scaled to about [0, 1]."""
+
+    w: float = 0.65
+    effort_scale: float = 2.0  # J (N m) per chunk mapped to 1 until the Pareto scalers exist
+    jerk_scale: float = 5.0  # (m/s^3)^2 s per chunk mapped to 1
+
+    def validate(self) -> None:
+        _check(0.0 <= self.w <= 1.0, "w", f"must be in [0, 1], got {self.w}")
+        _positive(self, "effort_scale", "jerk_scale")
+
+
+# --------------------------------------------------------------------------- agent
+@dataclass
+class FixedAgentConfig:
+    """A fixed admittance scaling: G_H pinned at G_min, G_nom or G_max."""
+
+    kind: str = "fixed"
+    gain: str = "nom"  # min | nom | max
+    checkpoint: str = "none"
+
+    def validate(self) -> None:
+        _check(self.kind == "fixed", "kind", "must be 'fixed' for this schema")
+        _check(self.gain in ("min", "nom", "max"), "gain", f"min|nom|max, got '{self.gain}'")
+
+
+# --------------------------------------------------------------------------- eval
+@dataclass
+class EvalConfig:
+    episodes: int = 64  # per (controller, human, id) cell
+    batch: int = 1024  # most episodes simulated at once
+    traces: bool = True  # write per-tick traces of every episode
+    confidence: float = 0.95
+
+    def validate(self) -> None:
+        _check(self.episodes >= 1, "episodes", f"must be >= 1, got {self.episodes}")
+        _check(self.batch >= 1, "batch", "must be >= 1")
+        _check(0 < self.confidence < 1, "confidence", "must be in (0, 1)")
+
+
+# --------------------------------------------------------------------------- logger
+@dataclass
+class LoggerConfig:
+    kind: str = "csv"  # csv | wandb | tensorboard | none
+    project: str = "comanip"
+    mode: str = "auto"  # wandb: auto = offline unless WANDB_API_KEY is set
+
+    def validate(self) -> None:
+        kinds = ("csv", "wandb", "tensorboard", "none")
+        _check(self.kind in kinds, "kind", f"one of {kinds}, got '{self.kind}'")
+        _check(self.mode in ("auto", "online", "offline"), "mode", "auto|online|offline")
+
+
+# --------------------------------------------------------------------------- paths
+@dataclass
+class PathsConfig:
+    cache: str = "${oc.env:COMANIP_CACHE,outputs/cache}"
+
+    def validate(self) -> None:
+        _check(bool(self.cache), "cache", "must not be empty")
+
+
+# --------------------------------------------------------------------------- root
+SECTIONS = (
+    "plant", "task", "panel", "human", "intent", "schedule", "env", "reward", "agent", "eval",
+    "logger", "paths",
+)  # fmt: skip
+
+
+@dataclass
+class Config:
+    id: int = 6  # Fitts index of difficulty, 4 or 6
+    seed: int = 0
+    plant: PlantConfig = MISSING
+    task: TaskConfig = MISSING
+    panel: PanelConfig = MISSING
+    human: Any = MISSING  # one schema per option (parametric, ...)
+    intent: IntentConfig = MISSING
+    schedule: ScheduleConfig = MISSING
+    env: EnvConfig = MISSING
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    agent: Any = MISSING  # one schema per option (fixed, ...)
+    eval: EvalConfig = MISSING
+    logger: LoggerConfig = MISSING
+    paths: PathsConfig = MISSING
+
+    def __post_init__(self) -> None:
+        _check(self.id in FITTS_IDS, "id", f"must be one of {FITTS_IDS}, got {self.id}")
+        for name in SECTIONS:
+            section = getattr(self, name)
+            try:
+                section.validate()
+            except ConfigError as err:
+                raise ConfigError(f"{name}.{err.key}", str(err).split(": ", 1)[1]) from None
+
+
+# Registry: group -> option schema name -> dataclass (BenchMARL style). Tests walk it.
+SCHEMAS: dict[str, dict[str, type]] = {
+    "plant": {"plant": PlantConfig},
+    "task": {"task": TaskConfig},
+    "panel": {"panel": PanelConfig},
+    "human": {"parametric": ParametricHumanConfig},
+    "intent": {"intent": IntentConfig},
+    "schedule": {"schedule": ScheduleConfig},
+    "env": {"env": EnvConfig},
+    "agent": {"fixed": FixedAgentConfig},
+    "eval": {"eval": EvalConfig},
+    "logger": {"logger": LoggerConfig},
+    "paths": {"paths": PathsConfig},
+}
+
+
+def register_configs() -> None:
+    cs = ConfigStore.instance()
+    cs.store(name="config_schema", node=Config)
+    for group, options in SCHEMAS.items():
+        for name, schema in options.items():
+            cs.store(group=f"schema/{group}", name=name, node=schema)
+
+
+def validate(cfg: DictConfig) -> Config:
+    """Turn a composed config into checked objects; raises :class:`ConfigError` naming the key."""
+    view = cfg.copy()
+    if "hydra" in view:  # present when the caller composed with return_hydra_config
+        with_flag = OmegaConf.is_struct(view)
+        OmegaConf.set_struct(view, False)
+        view.pop("hydra")
+        OmegaConf.set_struct(view, with_flag)
+    return OmegaConf.to_object(view)
+
+
+register_configs()

@@ -1,0 +1,277 @@
+"""The batched co-manipulation env: one TorchRL ``EnvBase``, one env step = one agent decision.
+
+Inside ``_step`` the env runs ``env.decision_ticks`` control ticks at 125 Hz for all N episodes
+at once. Each tick:
+
+    K_HII = intent(window of v, F_h)          (intent=none: 0)
+    G_H   = schedule(I += c a K_HII dt)        (fixed-gain agents pin G_H)
+    F_h   = human(x, v seen a reaction delay ago, G_H)
+    x, v  = plant(G_H F_h)                     F_r from the cart's mass and rail friction
+    task: zone, hold, success, time limit;     effort and jerk accumulate
+
+The agent observes the last ``env.obs_ticks`` ticks of (v, F_h, G_H, K_HII), picks a multiplier
+index and is rewarded -(w P + (1 - w) J) over the chunk. Episodes that end mid-chunk stop
+counting (their state keeps evolving but nothing of it is recorded or rewarded); TorchRL
+resets them through ``"_reset"``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from omegaconf import DictConfig
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from comanip.intent import make_intent
+from comanip.metrics import JerkMeter
+from comanip.people import make_human
+from comanip.plant import make_plant
+from comanip.schedule import make_schedule
+from comanip.task import Task, zone_width
+
+TRACE_KEYS = ("x", "v", "F_h", "F_r", "G_H", "K_HII", "d2t")
+OBS_CHANNELS = ("v", "F_h", "G_H", "K_HII")
+
+
+def fixed_gain(cfg: DictConfig) -> float:
+    """G_H pinned by the agent (NaN for adaptive controllers)."""
+    if cfg.agent.kind == "fixed":
+        return float(cfg.plant[f"G_{cfg.agent.gain}"])
+    return float("nan")
+
+
+class CoManipEnv(EnvBase):
+    batch_locked = True
+
+    def __init__(
+        self,
+        cfg: DictConfig,
+        batch_size: int = 1,
+        *,
+        record: bool | None = None,
+        seed: int | None = None,
+    ):
+        super().__init__(batch_size=torch.Size([batch_size]), device="cpu")
+        self.cfg = cfg
+        self.n = batch_size
+        self.dt = float(cfg.plant.dt)
+        self.plant = make_plant(cfg)
+        self.task = Task(cfg.task.D, cfg.task.hold_time, cfg.task.time_limit, self.dt)
+        self.human = make_human(cfg, self.dt)
+        self.intent = make_intent(cfg)
+        self.schedule = make_schedule(cfg)
+        self.multipliers = torch.tensor(list(cfg.env.multipliers), dtype=torch.float32)
+        self.decision_ticks = int(cfg.env.decision_ticks)
+        self.obs_ticks = int(cfg.env.obs_ticks)
+        self.record = bool(cfg.env.record if record is None else record)
+        self.max_ticks = self.task.limit_ticks
+        self.max_steps = math.ceil(self.max_ticks / self.decision_ticks)
+        self.w = float(cfg.reward.w)
+        self.effort_scale = float(cfg.reward.effort_scale)
+        self.jerk_scale = float(cfg.reward.jerk_scale)
+        self.default_id = float(cfg.id)
+        self.default_G_fixed = fixed_gain(cfg)
+        self.rng = torch.Generator()
+        self._set_seed(int(cfg.seed if seed is None else seed))
+        self._make_specs()
+        self._allocate()
+
+    # ------------------------------------------------------------------ specs and state
+    def _make_specs(self) -> None:
+        n = self.n
+        shape = (n,)
+        self.observation_spec = Composite(
+            obs=Unbounded(shape=(n, self.obs_ticks * len(OBS_CHANNELS))),
+            G_H=Bounded(self.cfg.plant.G_min, self.cfg.plant.G_max, shape=shape),
+            K_HII=Bounded(-1.0, 1.0, shape=shape),
+            d2t=Unbounded(shape=shape),
+            P=Unbounded(shape=shape),
+            J=Unbounded(shape=shape),
+            tick=Unbounded(shape=shape, dtype=torch.int64),
+            success=Categorical(2, shape=shape, dtype=torch.bool),
+            shape=torch.Size([n]),
+        )
+        self.action_spec = Categorical(len(self.multipliers), shape=shape)
+        self.reward_spec = Unbounded(shape=(n, 1))
+        flag = Categorical(2, shape=(n, 1), dtype=torch.bool)
+        self.done_spec = Composite(
+            done=flag.clone(),
+            terminated=flag.clone(),
+            truncated=flag.clone(),
+            shape=torch.Size([n]),
+        )
+
+    def _allocate(self) -> None:
+        n = self.n
+        z = torch.zeros(n)
+        self.sim = TensorDict(
+            {
+                "x": z.clone(), "v": z.clone(), "a": z.clone(), "F_h": z.clone(),
+                "F_r": z.clone(), "G_H": torch.full((n,), float(self.cfg.plant.G_nom)),
+                "K_HII": z.clone(), "intent_probs": torch.full((n, 3), 1.0 / 3.0),
+                "I": z.clone(), "multiplier": torch.ones(n),
+                "G_fixed": torch.full((n,), self.default_G_fixed),
+                "tick": torch.zeros(n, dtype=torch.long),
+                "human": self.human.initial_state(n),
+                "subject": torch.zeros(n, dtype=torch.long),
+                "fitts_id": torch.full((n,), self.default_id),
+                "effort": z.clone(), "jerk": z.clone(),
+                "done": torch.zeros(n, dtype=torch.bool),
+                "success": torch.zeros(n, dtype=torch.bool),
+            },
+            batch_size=[n],
+        )  # fmt: skip
+        self.plant_state = self.plant.initial_state(n)
+        self.task_state = self.task.initial_state(n, self.sim["fitts_id"])
+        self.jerk_meter = JerkMeter(n, self.dt, self.cfg.env.jerk_cutoff)
+        self.chunk = torch.zeros(n, self.decision_ticks, len(OBS_CHANNELS))
+        if self.record:
+            self.traces = {k: torch.zeros(n, self.max_ticks + 1) for k in TRACE_KEYS}
+
+    def _set_seed(self, seed: int | None) -> None:
+        self.rng.manual_seed(int(seed) if seed is not None else 0)
+
+    # ------------------------------------------------------------------ reset
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        n = self.n
+        mask = torch.ones(n, dtype=torch.bool)
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict["_reset"].reshape(n).clone()
+        m = int(mask.sum())
+        sim = self.sim
+
+        def pick(key: str, default: torch.Tensor) -> torch.Tensor:
+            if tensordict is not None and key in tensordict.keys():
+                return tensordict[key].reshape(n)[mask].to(default.dtype)
+            return default
+
+        subject = pick(
+            "subject", torch.randint(self.human.panel.n_subjects, (m,), generator=self.rng)
+        ).long()
+        if m and (int(subject.max()) >= self.human.panel.n_subjects or int(subject.min()) < 0):
+            raise ValueError(f"subject must be in [0, {self.human.panel.n_subjects})")
+        fitts_id = pick("fitts_id", torch.full((m,), self.default_id))
+        G_fixed = pick("G_fixed", torch.full((m,), self.default_G_fixed))
+        G_H0 = torch.where(
+            torch.isnan(G_fixed), torch.full_like(G_fixed, self.cfg.plant.G_nom), G_fixed
+        )
+
+        sim["subject"][mask] = subject
+        sim["fitts_id"][mask] = fitts_id
+        sim["G_fixed"][mask] = G_fixed
+        sim["G_H"][mask] = G_H0
+        for key in ("x", "v", "a", "F_h", "F_r", "K_HII", "I", "effort", "jerk"):
+            sim[key][mask] = 0.0
+        sim["intent_probs"][mask] = 1.0 / 3.0
+        sim["multiplier"][mask] = 1.0
+        sim["tick"][mask] = 0
+        sim["done"][mask] = False
+        sim["success"][mask] = False
+        self.plant.reset_state(self.plant_state, mask)
+        self.task.reset_state(self.task_state, mask, zone_width(self.task.D, fitts_id))
+        self.human.reset(sim["human"], mask, subject, fitts_id, G_H0, self.rng)
+        self.jerk_meter.reset(mask)
+        self.chunk[mask] = 0.0
+        self.chunk[mask, :, 2] = G_H0[:, None]
+        if self.record:
+            for buf in self.traces.values():
+                buf[mask] = 0.0
+        zeros = torch.zeros(n)
+        out = self._output(zeros, zeros, mask_done=sim["done"])
+        del out["reward"]  # TorchRL: no reward at reset
+        return out
+
+    # ------------------------------------------------------------------ step
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        sim = self.sim
+        action = tensordict["action"].reshape(self.n).long()
+        sim["multiplier"] = self.multipliers[action]
+        P = torch.zeros(self.n)
+        J = torch.zeros(self.n)
+        for j in range(self.decision_ticks):
+            active = ~sim["done"]
+            self._tick(active)
+            dP = (sim["F_h"] * sim["v"]).abs() * self.dt
+            dJ = self.jerk_meter.step(sim["v"])
+            a = active.float()
+            P += dP * a
+            J += dJ * a
+            self.chunk[:, j, 0] = sim["v"]
+            self.chunk[:, j, 1] = sim["F_h"]
+            self.chunk[:, j, 2] = sim["G_H"]
+            self.chunk[:, j, 3] = sim["K_HII"]
+        sim["effort"] += P
+        sim["jerk"] += J
+        return self._output(P, J, mask_done=sim["done"])
+
+    def _tick(self, active: torch.Tensor) -> None:
+        sim = self.sim
+        self.intent(sim)
+        self.schedule(sim)
+        self.human(sim, gen=self.rng)
+        x, v, a = self.plant.step(self.plant_state, sim["F_h"], sim["G_H"])
+        sim["x"], sim["v"], sim["a"] = x, v, a
+        sim["F_r"] = self.plant.robot_force(sim["F_h"], v, a)
+        tick = sim["tick"]
+        success, truncated = self.task.update(self.task_state, x, tick, active)
+        if self.record:
+            col = torch.where(active, tick, torch.full_like(tick, self.max_ticks))[:, None]
+            d2t = self.task.d2t(x)
+            for key in TRACE_KEYS:
+                value = d2t if key == "d2t" else sim[key]
+                self.traces[key].scatter_(1, col, value[:, None])
+        sim["tick"] = tick + active.long()
+        sim["success"] |= success & active
+        sim["done"] |= (success | truncated) & active
+
+    def _output(self, P: torch.Tensor, J: torch.Tensor, mask_done: torch.Tensor) -> TensorDict:
+        sim = self.sim
+        obs = self.chunk[:, -self.obs_ticks :, :].reshape(self.n, -1).clone()
+        reward = -(self.w * P / self.effort_scale + (1.0 - self.w) * J / self.jerk_scale)
+        success = sim["success"].clone()
+        truncated = mask_done & ~success
+        return TensorDict(
+            {
+                "obs": obs,
+                "G_H": sim["G_H"].clone(),
+                "K_HII": sim["K_HII"].clone(),
+                "d2t": self.task.d2t(sim["x"]),
+                "P": P,
+                "J": J,
+                "tick": sim["tick"].clone(),
+                "success": success,
+                "reward": reward[:, None],
+                "done": mask_done.clone()[:, None],
+                "terminated": (mask_done & success)[:, None],
+                "truncated": truncated[:, None],
+            },
+            batch_size=self.batch_size,
+        )
+
+    # ------------------------------------------------------------------ analysis helpers
+    def episode_info(self) -> dict[str, torch.Tensor]:
+        """Per-entry facts of the current episodes (for evaluation rows and stores)."""
+        ts = self.task_state
+        return {
+            "subject": self.sim["subject"].clone(),
+            "fitts_id": self.sim["fitts_id"].clone(),
+            "G_fixed": self.sim["G_fixed"].clone(),
+            "W": ts["W"].clone(),
+            "length": self.sim["tick"].clone(),
+            "success": self.sim["success"].clone(),
+            "overshoots": ts["overshoots"].clone(),
+            "effort": self.sim["effort"].clone(),
+            "jerk": self.sim["jerk"].clone(),
+        }
+
+    def trace_arrays(self) -> dict[str, torch.Tensor]:
+        if not self.record:
+            raise RuntimeError("traces need env.record=true (or make_env(..., record=True))")
+        return {k: v[:, : self.max_ticks] for k, v in self.traces.items()}
+
+
+def make_env(cfg: DictConfig, batch_size: int = 1, **kwargs) -> CoManipEnv:
+    return CoManipEnv(cfg, batch_size=batch_size, **kwargs)

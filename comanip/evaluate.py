@@ -1,0 +1,45 @@
+"""Evaluate a controller: ``python -m comanip.evaluate agent=fixed_nom id=4 eval.episodes=64``.
+
+Writes ``metrics.json`` (``{"rows": [...]}``), ``metrics.csv``, ``episodes.csv`` and
+``traces.npz`` into the Hydra run dir and prints the table.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+from comanip.agents import controller_name
+from comanip.config import validate
+from comanip.evaluation import evaluate_config, format_table, write_outputs
+from comanip.loggers import close_logger, log_row, make_logger
+from comanip.utils import seed_everything
+
+log = logging.getLogger(__name__)
+
+
+def run(cfg: DictConfig, run_dir: Path) -> list[dict]:
+    validate(cfg)
+    seed_everything(int(cfg.seed))
+    rows, per_episode, eps = evaluate_config(cfg)
+    write_outputs(run_dir, rows, per_episode, eps if cfg.eval.traces else None)
+    logger = make_logger(cfg, run_dir, exp_name=f"evaluate_{controller_name(cfg)}_id{cfg.id}")
+    for row in rows:
+        log_row(logger, "eval", row)
+    close_logger(logger)
+    print(format_table(rows))
+    log.info("wrote %s", run_dir / "metrics.json")
+    return rows
+
+
+@hydra.main(config_path="conf", config_name="config", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    run(cfg, Path(HydraConfig.get().runtime.output_dir))
+
+
+if __name__ == "__main__":
+    main()

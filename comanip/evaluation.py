@@ -1,0 +1,216 @@
+"""The one evaluator: run episodes of any controller in the env, measure them, write the table.
+
+``run_episodes`` simulates a batch of whole episodes (recording every tick); ``measure`` turns
+the traces into per-episode metrics; ``summary_row`` aggregates them into one row per
+(controller, human, id); ``write_outputs`` writes ``metrics.json``, ``metrics.csv``,
+``episodes.csv`` and ``traces.npz`` into a run dir.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import DictConfig
+from tensordict import TensorDict
+from tqdm.auto import tqdm
+
+from comanip.agents import controller_name, make_policy
+from comanip.env import TRACE_KEYS, make_env
+from comanip.metrics import METRICS, episode_metrics, summarize
+from comanip.utils import atomic_write, write_json
+
+ROW_KEYS = ("controller", "human", "id", "episodes")
+
+
+@dataclass
+class Episodes:
+    """Whole recorded episodes: padded traces ``[E, T]`` plus per-episode facts ``[E]``."""
+
+    traces: dict[str, np.ndarray]
+    info: dict[str, np.ndarray]
+
+    @property
+    def count(self) -> int:
+        return len(self.info["length"])
+
+    def trace(self, i: int, key: str) -> np.ndarray:
+        return self.traces[key][i, : int(self.info["length"][i])]
+
+    @staticmethod
+    def concat(parts: list[Episodes]) -> Episodes:
+        width = max(p.traces["x"].shape[1] for p in parts)
+
+        def pad(a: np.ndarray) -> np.ndarray:
+            return np.pad(a, ((0, 0), (0, width - a.shape[1])))
+
+        traces = {k: np.concatenate([pad(p.traces[k]) for p in parts]) for k in parts[0].traces}
+        info = {k: np.concatenate([p.info[k] for p in parts]) for k in parts[0].info}
+        return Episodes(traces, info)
+
+
+def rollout(env, policy, reset: TensorDict | None = None) -> None:
+    """Step every episode of ``env`` to its end (success or time limit), no auto-reset."""
+    td = env.reset(reset)
+    for _ in range(env.max_steps):
+        td = env.step(policy(td))["next"]
+        if bool(td["done"].all()):
+            break
+
+
+def run_episodes(
+    cfg: DictConfig,
+    episodes: int,
+    *,
+    seed: int,
+    batch: int | None = None,
+    policy=None,
+    reset: Mapping[str, torch.Tensor] | None = None,
+    progress: bool = False,
+    desc: str = "episodes",
+) -> Episodes:
+    """Simulate ``episodes`` whole episodes in batches of at most ``batch``.
+
+    ``reset`` may give per-episode ``subject``, ``fitts_id`` and ``G_fixed`` (length
+    ``episodes``); by default the subjects cycle through the panel and the rest follows cfg.
+    """
+    batch = int(batch or cfg.eval.batch)
+    policy = policy if policy is not None else make_policy(cfg)
+    n_subjects = int(cfg.panel.n_subjects)
+    parts = []
+    starts = range(0, episodes, batch)
+    bar = tqdm(total=episodes, desc=desc, disable=not progress, leave=False)
+    for k, start in enumerate(starts):
+        n = min(batch, episodes - start)
+        env = make_env(cfg, batch_size=n, record=True, seed=seed + 7919 * k)
+        chosen = {"subject": torch.arange(start, start + n) % n_subjects}
+        if reset is not None:
+            chosen.update({key: torch.as_tensor(v)[start : start + n] for key, v in reset.items()})
+        with torch.no_grad():
+            rollout(env, policy, TensorDict(chosen, batch_size=[n]))
+        info = {key: val.numpy() for key, val in env.episode_info().items()}
+        traces = {key: val.numpy().copy() for key, val in env.trace_arrays().items()}
+        longest = int(info["length"].max())
+        parts.append(Episodes({k_: v[:, :longest] for k_, v in traces.items()}, info))
+        bar.update(n)
+    bar.close()
+    return Episodes.concat(parts)
+
+
+def measure(cfg: DictConfig, eps: Episodes) -> list[dict[str, float]]:
+    """Per-episode metrics (DESIGN.md section 6) from recorded traces."""
+    dt = float(cfg.plant.dt)
+    hold_ticks = int(round(cfg.task.hold_time / dt))
+    out = []
+    for i in range(eps.count):
+        m = episode_metrics(
+            eps.trace(i, "x"),
+            eps.trace(i, "v"),
+            eps.trace(i, "F_h"),
+            D=float(cfg.task.D),
+            W=float(eps.info["W"][i]),
+            dt=dt,
+            hold_ticks=hold_ticks,
+            jerk_cutoff=float(cfg.env.jerk_cutoff),
+        )
+        m["subject"] = int(eps.info["subject"][i])
+        m["id"] = int(round(float(eps.info["fitts_id"][i])))
+        out.append(m)
+    return out
+
+
+def summary_row(
+    controller: str, human: str, fitts_id: int, episodes: list[dict[str, float]], confidence: float
+) -> dict[str, float | str | int]:
+    row: dict[str, float | str | int] = {"controller": controller, "human": human, "id": fitts_id}
+    row.update(summarize(episodes, confidence))
+    return row
+
+
+def human_name(cfg: DictConfig) -> str:
+    return str(cfg.human.kind)
+
+
+def evaluate_config(
+    cfg: DictConfig, progress: bool = True
+) -> tuple[list[dict], list[dict], Episodes]:
+    """Evaluate the configured controller: (rows, per-episode metrics, episodes)."""
+    eps = run_episodes(
+        cfg,
+        int(cfg.eval.episodes),
+        seed=int(cfg.seed),
+        progress=progress,
+        desc=controller_name(cfg),
+    )
+    per_episode = measure(cfg, eps)
+    for e in per_episode:
+        e["controller"] = controller_name(cfg)
+        e["human"] = human_name(cfg)
+    row = summary_row(
+        controller_name(cfg), human_name(cfg), int(cfg.id), per_episode, float(cfg.eval.confidence)
+    )
+    return [row], per_episode, eps
+
+
+def csv_text(rows: Iterable[Mapping], columns: list[str] | None = None) -> str:
+    rows = list(rows)
+    columns = columns or list(rows[0].keys())
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=columns, extrasaction="ignore", lineterminator="\n")
+    writer.writeheader()
+    for r in rows:
+        writer.writerow({k: _fmt(r.get(k)) for k in columns})
+    return buf.getvalue()
+
+
+def _fmt(value):
+    if isinstance(value, float):
+        return "" if np.isnan(value) else repr(value)
+    return value
+
+
+def write_outputs(
+    run_dir: Path,
+    rows: list[dict],
+    per_episode: list[dict] | None = None,
+    eps: Episodes | None = None,
+) -> None:
+    run_dir = Path(run_dir)
+    write_json(run_dir / "metrics.json", {"rows": rows})
+    atomic_write(run_dir / "metrics.csv", lambda p: p.write_text(csv_text(rows)))
+    if per_episode:
+        cols = ["controller", "human", "id", "subject", *METRICS, "peak_force", "peak_speed"]
+        atomic_write(run_dir / "episodes.csv", lambda p: p.write_text(csv_text(per_episode, cols)))
+    if eps is not None:
+        arrays = {f"trace_{k}": eps.traces[k].astype(np.float32) for k in TRACE_KEYS}
+        arrays.update({f"info_{k}": v for k, v in eps.info.items()})
+        atomic_write(run_dir / "traces.npz", lambda p: np.savez_compressed(p.open("wb"), **arrays))
+
+
+def format_table(rows: list[dict], metrics: Iterable[str] = METRICS, tag: str = "ci95") -> str:
+    """Plain text table of means with the half-widths of their intervals."""
+    names = ["success_rate" if m == "success" else m for m in metrics]
+    header = ["controller", "human", "id", "n", *names]
+    lines = [header]
+    for r in rows:
+        cells = [str(r["controller"]), str(r["human"]), str(r["id"]), str(r["episodes"])]
+        for m in names:
+            cells.append(_cell(r.get(m), r.get(f"{m}_{tag}")))
+        lines.append(cells)
+    widths = [max(len(line[i]) for line in lines) for i in range(len(header))]
+    return "\n".join(
+        "  ".join(c.ljust(w) for c, w in zip(line, widths, strict=True)) for line in lines
+    )
+
+
+def _cell(mean, half) -> str:
+    if mean is None or np.isnan(mean):
+        return "nan"
+    if half is None or np.isnan(half):
+        return f"{mean:.3g}"
+    return f"{mean:.3g} ± {half:.2g}"

@@ -1,0 +1,221 @@
+"""People: the synthetic subject panel and its parametric person model (DESIGN.md section 3).
+
+The parametric person plans a minimum-jerk reach whose duration follows Fitts' law and shrinks
+a little when the robot helps more; tracks the plan through an arm impedance that acts on what
+was seen a reaction delay ago; adds the force an imperfect internal model of the admittance
+says the plan needs (so a higher gain means less force); adds signal-dependent motor noise and
+tremor; corrects with short sub-movements when the cart is not in the zone after the plan ends;
+and cannot push harder than a force limit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from omegaconf import DictConfig
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from comanip.config import PanelConfig
+
+SUBJECT_PARAMS = PanelConfig.ranges()
+
+
+class Panel:
+    """Subjects with parameters drawn uniformly from the configured ranges by ``panel.seed``."""
+
+    def __init__(self, panel: DictConfig | PanelConfig):
+        gen = torch.Generator().manual_seed(int(panel.seed))
+        n = int(panel.n_subjects)
+        cols = []
+        for name in SUBJECT_PARAMS:
+            lo, hi = (float(v) for v in getattr(panel, name))
+            cols.append(lo + (hi - lo) * torch.rand(n, generator=gen, dtype=torch.float64))
+        self.table = torch.stack(cols, 1).float()  # [n_subjects, n_params]
+        self.n_subjects = n
+        self.names = SUBJECT_PARAMS
+
+    def params(self, subject: torch.Tensor) -> dict[str, torch.Tensor]:
+        rows = self.table[subject.long()]
+        return {name: rows[:, i] for i, name in enumerate(self.names)}
+
+    def describe(self) -> list[dict[str, float]]:
+        return [
+            {name: round(float(v), 4) for name, v in zip(self.names, row, strict=True)}
+            for row in self.table
+        ]
+
+
+def min_jerk(s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Normalized minimum-jerk profile at phase s in [0, 1]: position, d/ds, d2/ds2."""
+    s = s.clamp(0.0, 1.0)
+    s2 = s * s
+    pos = s2 * s * (10.0 - 15.0 * s + 6.0 * s2)
+    vel = s2 * (30.0 - 60.0 * s + 30.0 * s2)
+    acc = s * (60.0 - 180.0 * s + 120.0 * s2)
+    return pos, vel, acc
+
+
+class ParametricHuman(TensorDictModuleBase):
+    """Human force for a whole batch, one tick per call.
+
+    Reads ``x``, ``v`` (the cart after the last tick), ``G_H`` (the gain now), ``tick`` and the
+    person's own state under ``"human"``; writes ``F_h`` and updates that state in place.
+    """
+
+    in_keys = ["x", "v", "G_H", "tick", "human"]
+    out_keys = ["F_h", "human"]
+
+    def __init__(
+        self,
+        panel: Panel,
+        D: float,
+        dt: float,
+        K: float,
+        tau: float,
+        G_nom: float,
+        noise_cutoff: float,
+        max_delay: float = 0.3,
+    ):
+        super().__init__()
+        self.panel = panel
+        self.D, self.dt, self.K, self.tau, self.G_nom = D, dt, K, tau, G_nom
+        self.hist_len = int(math.ceil(max_delay / dt)) + 1
+        wc = 2.0 * math.pi * noise_cutoff
+        self.noise_alpha = dt * wc / (1.0 + dt * wc)
+        # white input scaled so the low-passed noise has the configured standard deviation
+        self.noise_gain = math.sqrt((2.0 - self.noise_alpha) / self.noise_alpha)
+        self.dwell = 0.15  # s after a sub-movement ends before the person judges the result
+        self.correction_aim = 0.2  # sd of a correction's end point, fraction of W
+        self.settle_speed = 0.03  # m/s: a correction starts once the cart is seen nearly still
+
+    # ------------------------------------------------------------------ episodes
+    def initial_state(self, batch: int) -> TensorDict:
+        z = torch.zeros(batch)
+        p = {name: z.clone() for name in SUBJECT_PARAMS}
+        return TensorDict(
+            {
+                "params": TensorDict(p, batch_size=[batch]),
+                "delay": torch.ones(batch, dtype=torch.long),
+                "hist_x": torch.zeros(batch, self.hist_len),
+                "hist_v": torch.zeros(batch, self.hist_len),
+                "plan_t0": torch.zeros(batch, dtype=torch.long),
+                "plan_x0": z.clone(),
+                "plan_dx": z.clone(),
+                "plan_T": torch.ones(batch),
+                "G_hat": torch.full((batch,), self.G_nom),
+                "noise": z.clone(),
+                "phase": z.clone(),
+                "W": torch.full((batch,), 0.01),
+            },
+            batch_size=[batch],
+        )
+
+    def reset(
+        self,
+        state: TensorDictBase,
+        mask: torch.Tensor,
+        subject: torch.Tensor,
+        fitts_id: torch.Tensor,
+        G_H0: torch.Tensor,
+        gen: torch.Generator,
+    ) -> None:
+        """Start new episodes for the masked entries: subject, plan, noise phase."""
+        n = int(mask.sum())
+        if n == 0:
+            return
+        p = self.panel.params(subject)
+        params = state["params"]
+        for name, value in p.items():
+            params[name][mask] = value
+        G_hat = p["gain_bias"] * G_H0
+        T = (p["fitts_a"] + p["fitts_b"] * fitts_id) * (self.G_nom / G_hat) ** p["speed_gain_exp"]
+        aim = self.D * (1.0 + p["aim_error"] * torch.randn(n, generator=gen))
+        state["delay"][mask] = (
+            torch.round(p["reaction_delay"] / self.dt).long().clamp(1, self.hist_len - 1)
+        )
+        state["hist_x"][mask] = 0.0
+        state["hist_v"][mask] = 0.0
+        state["plan_t0"][mask] = 0
+        state["plan_x0"][mask] = 0.0
+        state["plan_dx"][mask] = aim
+        state["plan_T"][mask] = T
+        state["G_hat"][mask] = G_H0
+        state["noise"][mask] = 0.0
+        state["phase"][mask] = 2.0 * math.pi * torch.rand(n, generator=gen)
+        state["W"][mask] = self.D / (2.0**fitts_id - 1.0)
+
+    # ------------------------------------------------------------------ one tick
+    def forward(self, td: TensorDictBase, gen: torch.Generator | None = None) -> TensorDictBase:
+        s = td["human"]
+        p = s["params"]
+        x, v, G_H, tick = td["x"], td["v"], td["G_H"], td["tick"]
+        dt = self.dt
+
+        # what the person sees: the cart a reaction delay ago
+        # (a ring buffer indexed by the episode's tick)
+        ptr = (tick % self.hist_len)[:, None]
+        s["hist_x"].scatter_(1, ptr, x[:, None])
+        s["hist_v"].scatter_(1, ptr, v[:, None])
+        idx = (tick - s["delay"]).remainder(self.hist_len)[:, None]
+        x_d = s["hist_x"].gather(1, idx)[:, 0]
+        v_d = s["hist_v"].gather(1, idx)[:, 0]
+
+        # the gain as the person perceives it: lagged and biased
+        G_hat = s["G_hat"] + (dt / p["gain_perception_tau"]) * (G_H - s["G_hat"])
+        s["G_hat"] = G_hat
+        G_i = (p["gain_bias"] * G_hat).clamp_min(1e-3)
+
+        # sub-movement plan; once one has ended and the cart is seen outside the zone, correct
+        t_rel = (tick - s["plan_t0"]).float() * dt
+        T = s["plan_T"]
+        outside = (x_d - self.D).abs() > 0.4 * s["W"]
+        settled = v_d.abs() < self.settle_speed
+        redo = (t_rel > T + self.dwell) & outside & settled
+        if bool(redo.any()):
+            noise = self.correction_aim * s["W"] * torch.randn(x.shape, generator=gen)
+            s["plan_t0"] = torch.where(redo, tick, s["plan_t0"])
+            s["plan_x0"] = torch.where(redo, x_d, s["plan_x0"])
+            s["plan_dx"] = torch.where(redo, self.D + noise - x_d, s["plan_dx"])
+            s["plan_T"] = torch.where(redo, p["correction_time"], T)
+            t_rel = torch.where(redo, torch.zeros_like(t_rel), t_rel)
+            T = s["plan_T"]
+        pos, vel, acc = min_jerk(t_rel / T)
+        dx = s["plan_dx"]
+        x_p = s["plan_x0"] + dx * pos
+        v_p = dx * vel / T
+        a_p = dx * acc / (T * T)
+
+        # impedance on the delayed error, scaled down (partly) when the robot helps more
+        scale = (self.G_nom / G_i) ** p["compensation"]
+        F_fb = scale * (p["stiffness"] * (x_p - x_d) + p["damping"] * (v_p - v_d))
+        # feed-forward: the inverse of the admittance as the person believes it to be
+        F_ff = p["ff_accuracy"] * (v_p + self.tau * a_p) / (G_i * self.K)
+        F_cmd = F_fb + F_ff
+
+        # signal-dependent motor noise (low-passed) and physiological tremor
+        white = torch.randn((2,) + x.shape, generator=gen)
+        drive = self.noise_gain * (
+            p["noise_sd"] * F_cmd.abs() * white[0] + p["noise_floor"] * white[1]
+        )
+        s["noise"] = s["noise"] + self.noise_alpha * (drive - s["noise"])
+        t = tick.float() * dt
+        tremor = p["tremor_amp"] * torch.sin(2.0 * math.pi * p["tremor_freq"] * t + s["phase"])
+        limit = p["force_limit"]
+        td["F_h"] = torch.maximum(torch.minimum(F_cmd + s["noise"] + tremor, limit), -limit)
+        return td
+
+
+def make_human(cfg: DictConfig, dt: float) -> ParametricHuman:
+    if cfg.human.kind != "parametric":
+        raise ValueError(f"human.kind: unknown person model '{cfg.human.kind}'")
+    return ParametricHuman(
+        Panel(cfg.panel),
+        D=cfg.task.D,
+        dt=dt,
+        K=cfg.plant.K,
+        tau=cfg.plant.tau,
+        G_nom=cfg.plant.G_nom,
+        noise_cutoff=cfg.panel.noise_cutoff,
+    )
