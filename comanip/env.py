@@ -138,13 +138,13 @@ class CoManipEnv(EnvBase):
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         n = self.n
         mask = torch.ones(n, dtype=torch.bool)
-        if tensordict is not None and "_reset" in tensordict.keys():
+        if tensordict is not None and "_reset" in tensordict:
             mask = tensordict["_reset"].reshape(n).clone()
         m = int(mask.sum())
         sim = self.sim
 
         def pick(key: str, default: torch.Tensor) -> torch.Tensor:
-            if tensordict is not None and key in tensordict.keys():
+            if tensordict is not None and key in tensordict:
                 return tensordict[key].reshape(n)[mask].to(default.dtype)
             return default
 

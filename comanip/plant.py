@@ -102,7 +102,7 @@ class Plant:
 
     def reset_state(self, state: dict[str, torch.Tensor], mask: torch.Tensor, x0: float = 0.0):
         """Put the masked batch entries back at rest at x0, in place."""
-        for key, value in state.items():
+        for _key, value in state.items():
             value[mask] = 0.0
         state["robot"][mask, 0] = x0
 
@@ -137,7 +137,7 @@ class Plant:
     def simulate(
         self, F_h: torch.Tensor, G_H: torch.Tensor | float, x0: float = 0.0
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Open-loop run: ``[B, T]`` force and gain (or a scalar gain) -> velocity, position ``[B, T]``.
+        """Open-loop run: ``[B, T]`` force and gain (or a scalar) -> velocity, position ``[B, T]``.
 
         Sample k of the outputs is the cart after the force of tick k has been applied (the
         output of ``control.forced_response`` at k + 1, i.e. with a one-tick ZOH lag).
