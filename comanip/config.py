@@ -93,18 +93,18 @@ class PanelConfig:
 
     seed: int = 0
     n_subjects: int = 6
-    fitts_a: list[float] = field(default_factory=lambda: [0.9, 1.3])  # s
-    fitts_b: list[float] = field(default_factory=lambda: [0.2, 0.3])  # s / bit
-    speed_gain_exp: list[float] = field(default_factory=lambda: [0.10, 0.22])  # T ~ G^-exp
+    fitts_a: list[float] = field(default_factory=lambda: [1.0, 1.4])  # s
+    fitts_b: list[float] = field(default_factory=lambda: [0.22, 0.34])  # s / bit
+    speed_gain_exp: list[float] = field(default_factory=lambda: [0.15, 0.28])  # T ~ G^-exp
     reaction_delay: list[float] = field(default_factory=lambda: [0.08, 0.14])  # s
     stiffness: list[float] = field(default_factory=lambda: [120.0, 250.0])  # N/m
     damping: list[float] = field(default_factory=lambda: [50.0, 80.0])  # N s/m
-    compensation: list[float] = field(default_factory=lambda: [0.6, 0.85])  # impedance ~ G^-c
+    compensation: list[float] = field(default_factory=lambda: [0.65, 0.9])  # impedance ~ G^-c
     ff_accuracy: list[float] = field(default_factory=lambda: [0.8, 0.95])  # internal model
     gain_bias: list[float] = field(default_factory=lambda: [0.9, 1.1])  # perceived / true G
     gain_perception_tau: list[float] = field(default_factory=lambda: [0.2, 0.5])  # s
     aim_error: list[float] = field(default_factory=lambda: [0.008, 0.014])  # sd, fraction of D
-    correction_time: list[float] = field(default_factory=lambda: [0.35, 0.55])  # s
+    correction_time: list[float] = field(default_factory=lambda: [0.5, 0.8])  # s
     noise_sd: list[float] = field(default_factory=lambda: [0.04, 0.07])  # signal-dependent
     noise_floor: list[float] = field(default_factory=lambda: [0.6, 1.0])  # N
     tremor_amp: list[float] = field(default_factory=lambda: [0.3, 0.6])  # N
@@ -191,7 +191,7 @@ class RewardConfig:
 
     w: float = 0.65
     effort_scale: float = 2.0  # J (N m) per chunk mapped to 1 until the Pareto scalers exist
-    jerk_scale: float = 5.0  # (m/s^3)^2 s per chunk mapped to 1
+    jerk_scale: float = 1.0  # (m/s^3)^2 s per chunk mapped to 1
 
     def validate(self) -> None:
         _check(0.0 <= self.w <= 1.0, "w", f"must be in [0, 1], got {self.w}")

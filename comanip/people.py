@@ -89,18 +89,20 @@ class ParametricHuman(TensorDictModuleBase):
         self.dwell = 0.15  # s after a sub-movement ends before the person judges the result
         self.correction_aim = 0.2  # sd of a correction's end point, fraction of W
         self.settle_speed = 0.03  # m/s: a correction starts once the cart is seen nearly still
+        self.min_rate = 0.25  # the plan never waits slower than a quarter of its pace
 
     # ------------------------------------------------------------------ episodes
     def initial_state(self, batch: int) -> TensorDict:
         z = torch.zeros(batch)
-        p = {name: z.clone() for name in SUBJECT_PARAMS}
         return TensorDict(
             {
-                "params": TensorDict(p, batch_size=[batch]),
+                "params": torch.zeros(batch, len(SUBJECT_PARAMS)),  # columns: SUBJECT_PARAMS
                 "delay": torch.ones(batch, dtype=torch.long),
                 "hist_x": torch.zeros(batch, self.hist_len),
                 "hist_v": torch.zeros(batch, self.hist_len),
-                "plan_t0": torch.zeros(batch, dtype=torch.long),
+                "plan_s": z.clone(),  # phase of the current sub-movement, 0 -> 1
+                "plan_idle": z.clone(),  # s since it ended
+                "F_cmd": z.clone(),  # force the person meant to apply, before noise and limit
                 "plan_x0": z.clone(),
                 "plan_dx": z.clone(),
                 "plan_T": torch.ones(batch),
@@ -126,9 +128,7 @@ class ParametricHuman(TensorDictModuleBase):
         if n == 0:
             return
         p = self.panel.params(subject)
-        params = state["params"]
-        for name, value in p.items():
-            params[name][mask] = value
+        state["params"][mask] = self.panel.table[subject.long()]
         G_hat = p["gain_bias"] * G_H0
         T = (p["fitts_a"] + p["fitts_b"] * fitts_id) * (self.G_nom / G_hat) ** p["speed_gain_exp"]
         aim = self.D * (1.0 + p["aim_error"] * torch.randn(n, generator=gen))
@@ -137,7 +137,9 @@ class ParametricHuman(TensorDictModuleBase):
         )
         state["hist_x"][mask] = 0.0
         state["hist_v"][mask] = 0.0
-        state["plan_t0"][mask] = 0
+        state["plan_s"][mask] = 0.0
+        state["plan_idle"][mask] = 0.0
+        state["F_cmd"][mask] = 0.0
         state["plan_x0"][mask] = 0.0
         state["plan_dx"][mask] = aim
         state["plan_T"][mask] = T
@@ -149,7 +151,7 @@ class ParametricHuman(TensorDictModuleBase):
     # ------------------------------------------------------------------ one tick
     def forward(self, td: TensorDictBase, gen: torch.Generator | None = None) -> TensorDictBase:
         s = td["human"]
-        p = s["params"]
+        p = dict(zip(SUBJECT_PARAMS, s["params"].unbind(1), strict=True))
         x, v, G_H, tick = td["x"], td["v"], td["G_H"], td["tick"]
         dt = self.dt
 
@@ -167,25 +169,33 @@ class ParametricHuman(TensorDictModuleBase):
         s["G_hat"] = G_hat
         G_i = (p["gain_bias"] * G_hat).clamp_min(1e-3)
 
-        # sub-movement plan; once one has ended and the cart is seen outside the zone, correct
-        t_rel = (tick - s["plan_t0"]).float() * dt
+        # sub-movement plan, advanced in its own phase: when the plan asks for more force than
+        # the person can give, the plan slows down (by the ratio of the two, last tick's)
         T = s["plan_T"]
-        outside = (x_d - self.D).abs() > 0.4 * s["W"]
-        settled = v_d.abs() < self.settle_speed
-        redo = (t_rel > T + self.dwell) & outside & settled
-        if bool(redo.any()):
-            noise = self.correction_aim * s["W"] * torch.randn(x.shape, generator=gen)
-            s["plan_t0"] = torch.where(redo, tick, s["plan_t0"])
-            s["plan_x0"] = torch.where(redo, x_d, s["plan_x0"])
-            s["plan_dx"] = torch.where(redo, self.D + noise - x_d, s["plan_dx"])
-            s["plan_T"] = torch.where(redo, p["correction_time"], T)
-            t_rel = torch.where(redo, torch.zeros_like(t_rel), t_rel)
-            T = s["plan_T"]
-        pos, vel, acc = min_jerk(t_rel / T)
         dx = s["plan_dx"]
+        rate = (p["force_limit"] / s["F_cmd"].abs().clamp_min(1e-6)).clamp(self.min_rate, 1.0) / T
+        phase = s["plan_s"] + rate * dt
+        idle = s["plan_idle"] + dt * (phase >= 1.0).float()
+        # once a sub-movement has ended and the cart is seen nearly still outside the zone,
+        # the person starts a corrective one towards the zone centre
+        outside = (x_d - self.D).abs() > 0.4 * s["W"]
+        redo = (idle > self.dwell) & outside & (v_d.abs() < self.settle_speed)
+        if bool(redo.any()):
+            aim = self.D + self.correction_aim * s["W"] * torch.randn(x.shape, generator=gen)
+            s["plan_x0"] = torch.where(redo, x_d, s["plan_x0"])
+            dx = torch.where(redo, aim - x_d, dx)
+            s["plan_dx"] = dx
+            T = torch.where(redo, p["correction_time"], T)
+            s["plan_T"] = T
+            rate = torch.where(redo, 1.0 / T, rate)
+            phase = torch.where(redo, torch.zeros_like(phase), phase)
+            idle = torch.where(redo, torch.zeros_like(idle), idle)
+        s["plan_s"] = phase
+        s["plan_idle"] = idle
+        pos, vel, acc = min_jerk(phase)
         x_p = s["plan_x0"] + dx * pos
-        v_p = dx * vel / T
-        a_p = dx * acc / (T * T)
+        v_p = dx * vel * rate
+        a_p = dx * acc * rate * rate
 
         # impedance on the delayed error, scaled down (partly) when the robot helps more
         scale = (self.G_nom / G_i) ** p["compensation"]
@@ -193,6 +203,7 @@ class ParametricHuman(TensorDictModuleBase):
         # feed-forward: the inverse of the admittance as the person believes it to be
         F_ff = p["ff_accuracy"] * (v_p + self.tau * a_p) / (G_i * self.K)
         F_cmd = F_fb + F_ff
+        s["F_cmd"] = F_cmd
 
         # signal-dependent motor noise (low-passed) and physiological tremor
         white = torch.randn((2,) + x.shape, generator=gen)

@@ -1,0 +1,26 @@
+"""Shared fixtures: compose the package's configs the way Hydra apps do, then clear Hydra."""
+
+from __future__ import annotations
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+
+from comanip import CONF_DIR
+
+
+@pytest.fixture
+def compose_cfg():
+    """compose_cfg(["agent=fixed_max", ...]) -> DictConfig (with the hydra node when asked)."""
+
+    def _compose(overrides=(), return_hydra_config=False):
+        GlobalHydra.instance().clear()
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            return compose(
+                config_name="config",
+                overrides=list(overrides),
+                return_hydra_config=return_hydra_config,
+            )
+
+    yield _compose
+    GlobalHydra.instance().clear()

@@ -1,0 +1,108 @@
+"""Every config group option and experiment composes and instantiates; bad values name the key."""
+
+from __future__ import annotations
+
+import pytest
+from hydra.errors import ConfigCompositionException, MissingConfigException
+from omegaconf import OmegaConf
+
+import comanip
+from comanip import CONF_DIR
+from comanip.config import SCHEMAS, Config, ConfigError, validate
+from comanip.env import make_env
+
+GROUPS = sorted(p.name for p in CONF_DIR.iterdir() if p.is_dir())
+OPTIONS = [(g, f.stem) for g in GROUPS for f in sorted((CONF_DIR / g).glob("*.yaml"))]
+
+
+def test_required_groups_exist():
+    for group in (
+        "plant",
+        "task",
+        "human",
+        "agent",
+        "env",
+        "eval",
+        "logger",
+        "paths",
+        "experiment",
+    ):
+        assert group in GROUPS
+
+
+@pytest.mark.parametrize(("group", "option"), OPTIONS, ids=[f"{g}={o}" for g, o in OPTIONS])
+def test_every_option_composes_and_instantiates(compose_cfg, group, option):
+    key = f"+experiment={option}" if group == "experiment" else f"{group}={option}"
+    if group == "experiment":
+        key = f"experiment={option}"
+    cfg = compose_cfg([key])
+    obj = validate(cfg)
+    assert isinstance(obj, Config)
+    env = make_env(cfg, batch_size=2)
+    td = env.reset()
+    assert td["obs"].shape == (2, cfg.env.obs_ticks * 4)
+
+
+@pytest.mark.parametrize("group", sorted(SCHEMAS))
+def test_every_registry_schema_has_an_option(group):
+    """The registry and the YAML files agree: each schema is used by at least one option."""
+    texts = [f.read_text() for f in (CONF_DIR / group).glob("*.yaml")]
+    for name in SCHEMAS[group]:
+        assert any(f"/schema/{group}/{name}@_here_" in t for t in texts), (group, name)
+
+
+def test_top_level_id_and_seed(compose_cfg):
+    cfg = compose_cfg(["id=4", "seed=3"])
+    assert cfg.id == 4 and cfg.seed == 3
+
+
+@pytest.mark.parametrize(
+    ("override", "key"),
+    [
+        ("id=5", "id"),
+        ("plant.G_min=-0.5", "plant.G_min"),
+        ("plant.G_min=3.0", "plant.G_min"),
+        ("plant.G_nom=2.68", "plant.G_min"),  # G_nom >= G_max breaks the ordering
+        ("plant.K=-0.01", "plant.K"),
+        ("reward.w=1.5", "reward.w"),
+        ("eval.episodes=0", "eval.episodes"),
+        ("env.obs_ticks=50", "env.obs_ticks"),
+        ("panel.force_limit=[80,60]", "panel.force_limit"),
+    ],
+)
+def test_invalid_values_fail_with_key(override, key):
+    with pytest.raises(ConfigError) as err:
+        comanip.compose([override])
+    assert err.value.key == key
+    assert str(err.value).startswith(f"{key}:")
+
+
+def test_unknown_agent_names_the_group():
+    with pytest.raises(MissingConfigException) as err:
+        comanip.compose(["agent=telepathy"])
+    assert "agent/telepathy" in str(err.value)
+    assert "fixed_nom" in str(err.value)  # lists what exists
+
+
+def test_wrong_type_fails_at_composition_with_key():
+    with pytest.raises(ConfigCompositionException) as err:
+        comanip.compose(["plant.K=abc"])
+    assert "plant.K" in str(err.value.__cause__) or "plant.K" in str(err.value)
+
+
+def test_unknown_key_fails_at_composition():
+    with pytest.raises(ConfigCompositionException):
+        comanip.compose(["plant.mass_of_moon=1"])
+
+
+def test_hydra_run_dirs_under_outputs(compose_cfg):
+    cfg = compose_cfg([], return_hydra_config=True)
+    assert cfg.hydra.run.dir.startswith("outputs/")
+    assert cfg.hydra.sweep.dir.startswith("outputs/")
+    assert "seed" in cfg.hydra.job.config.override_dirname.exclude_keys
+
+
+def test_compose_is_plain_dictconfig():
+    cfg = comanip.compose(["agent=fixed_min"])
+    assert OmegaConf.select(cfg, "agent.gain") == "min"
+    assert "hydra" not in cfg

@@ -1,0 +1,127 @@
+"""The batched TorchRL env: specs, partial resets, recording, episode ends, seeding."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs import Compose, ObservationNorm, RewardSum, StepCounter, TransformedEnv
+from torchrl.envs.utils import check_env_specs
+
+import comanip
+
+NOMINAL = 2  # index of the multiplier 1.0
+
+
+def act(td, n):
+    return td.set("action", torch.full((n,), NOMINAL))
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return comanip.compose(["agent=fixed_nom", "id=4"])
+
+
+def test_check_env_specs(cfg):
+    check_env_specs(comanip.make_env(cfg, batch_size=4))
+
+
+def test_check_env_specs_with_transforms(cfg):
+    env = TransformedEnv(
+        comanip.make_env(cfg, batch_size=4),
+        Compose(StepCounter(), RewardSum(), ObservationNorm(loc=0.0, scale=1.0, in_keys=["obs"])),
+    )
+    check_env_specs(env)
+
+
+def test_step_runs_decision_ticks(cfg):
+    env = comanip.make_env(cfg, batch_size=3)
+    td = env.reset()
+    td = env.step(act(td, 3))["next"]
+    assert torch.all(td["tick"] == cfg.env.decision_ticks)
+    assert td["obs"].shape == (3, cfg.env.obs_ticks * 4)
+    assert td["reward"].shape == (3, 1) and torch.all(td["reward"] <= 0)
+    obs = td["obs"].reshape(3, cfg.env.obs_ticks, 4)
+    assert torch.allclose(obs[:, :, 2], torch.ones(3, cfg.env.obs_ticks))  # G_H pinned at nom
+
+
+def test_partial_reset_honours_mask(cfg):
+    env = comanip.make_env(cfg, batch_size=4)
+    td = env.reset()
+    for _ in range(3):
+        td = env.step(act(td, 4))["next"]
+    before = env.sim["x"].clone()
+    td["_reset"] = torch.tensor([[True], [False], [True], [False]])
+    out = env.reset(td)
+    assert out["tick"].tolist() == [0, 120, 0, 120]
+    assert torch.equal(env.sim["x"][[1, 3]], before[[1, 3]])
+    assert torch.all(env.sim["x"][[0, 2]] == 0)
+
+
+def test_reset_takes_subject_id_and_gain(cfg):
+    env = comanip.make_env(cfg, batch_size=3)
+    reset = TensorDict(
+        {
+            "subject": torch.tensor([5, 0, 2]),
+            "fitts_id": torch.tensor([4.0, 6.0, 6.0]),
+            "G_fixed": torch.tensor([0.33, 2.68, float("nan")]),
+        },
+        [3],
+    )
+    td = env.reset(reset)
+    info = env.episode_info()
+    assert info["subject"].tolist() == [5, 0, 2]
+    assert info["W"].tolist() == pytest.approx([0.4 / 15, 0.4 / 63, 0.4 / 63])
+    assert td["G_H"].tolist() == pytest.approx([0.33, 2.68, 1.0])
+    with pytest.raises(ValueError, match="subject"):
+        env.reset(TensorDict({"subject": torch.tensor([6, 0, 0])}, [3]))
+
+
+def test_episodes_end_and_freeze(cfg):
+    env = comanip.make_env(cfg, batch_size=6, record=True)
+    td = env.reset()
+    for _ in range(env.max_steps):
+        td = env.step(act(td, 6))["next"]
+        if td["done"].all():
+            break
+    assert td["done"].all()
+    assert torch.equal(td["terminated"].squeeze(-1), td["success"])
+    length = env.episode_info()["length"]
+    traces = env.trace_arrays()
+    for i in range(6):
+        assert torch.all(traces["x"][i, length[i] :] == 0)  # nothing recorded after the end
+    # a finished episode no longer advances
+    tick = td["tick"].clone()
+    td = env.step(act(td, 6))["next"]
+    assert torch.equal(td["tick"], tick)
+
+
+def test_recording_is_opt_in(cfg):
+    env = comanip.make_env(cfg, batch_size=2)
+    with pytest.raises(RuntimeError, match="record"):
+        env.trace_arrays()
+
+
+def _traces(cfg, seed):
+    env = comanip.make_env(cfg, batch_size=4, record=True, seed=seed)
+    td = env.reset()
+    for _ in range(10):
+        td = env.step(act(td, 4))["next"]
+    return env.trace_arrays()["F_h"]
+
+
+def test_seeded_generator(cfg):
+    a, b, c = _traces(cfg, 0), _traces(cfg, 0), _traces(cfg, 1)
+    assert torch.equal(a, b)
+    assert not torch.equal(a, c)
+
+
+def test_recorded_d2t_and_force_consistency(cfg):
+    env = comanip.make_env(cfg, batch_size=2, record=True)
+    td = env.reset()
+    for _ in range(5):
+        td = env.step(act(td, 2))["next"]
+    tr = env.trace_arrays()
+    n = int(env.episode_info()["length"].min())
+    assert torch.allclose(tr["d2t"][:, :n], cfg.task.D - tr["x"][:, :n])
+    assert torch.all(tr["K_HII"][:, :n] == 0)  # intent=none

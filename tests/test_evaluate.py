@@ -1,0 +1,84 @@
+"""The evaluator as users run it: Hydra command line, outputs, determinism, multirun."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import comanip
+from comanip.evaluate import run
+from comanip.evaluation import run_episodes
+
+ROW_KEYS = [
+    "controller", "human", "id", "episodes", "success_rate", "effort", "jerk", "F_ave", "v_ave",
+    "movement_time", "overshoot",
+]  # fmt: skip
+
+
+def evaluate_cli(
+    tmp_path: Path, *overrides: str, multirun: bool = False
+) -> subprocess.CompletedProcess:
+    cmd = (
+        [sys.executable, "-m", "comanip.evaluate"] + (["-m"] if multirun else []) + list(overrides)
+    )
+    return subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+
+
+def test_cli_writes_metrics(tmp_path):
+    res = evaluate_cli(
+        tmp_path, "agent=fixed_nom", "id=4", "human=parametric", "eval.episodes=12",
+        "hydra.run.dir=outputs/run",
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    out = tmp_path / "outputs" / "run"
+    rows = json.loads((out / "metrics.json").read_text())["rows"]
+    assert len(rows) == 1
+    row = rows[0]
+    for key in ROW_KEYS:
+        assert key in row
+    for key in ROW_KEYS[4:]:
+        assert f"{key}_ci95" in row
+    assert row["controller"] == "fixed_nom" and row["id"] == 4 and row["episodes"] == 12
+    with (out / "metrics.csv").open() as f:
+        csv_rows = list(csv.DictReader(f))
+    assert float(csv_rows[0]["effort"]) == pytest.approx(row["effort"])
+    traces = np.load(out / "traces.npz")
+    assert traces["trace_F_h"].shape[0] == 12
+    assert "fixed_nom" in res.stdout  # the table is printed
+    assert not (Path(comanip.__file__).parent / "outputs").exists()  # nothing in the package
+
+
+def test_same_seed_same_metrics_other_seed_differs(tmp_path):
+    cfgs = [comanip.compose(["eval.episodes=8", f"seed={s}", "logger=none"]) for s in (3, 3, 4)]
+    texts = []
+    for i, cfg in enumerate(cfgs):
+        run(cfg, tmp_path / str(i))
+        texts.append((tmp_path / str(i) / "metrics.json").read_bytes())
+    assert texts[0] == texts[1]
+    assert texts[0] != texts[2]
+
+
+def test_multirun_over_agents_and_ids(tmp_path):
+    res = evaluate_cli(
+        tmp_path, "agent=fixed_min,fixed_max", "id=4,6", "eval.episodes=4", "logger=none",
+        "hydra.sweep.dir=outputs/sweep", multirun=True,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    found = sorted((tmp_path / "outputs" / "sweep").rglob("metrics.json"))
+    assert len(found) == 4
+    cells = {(r["controller"], r["id"]) for f in found for r in json.loads(f.read_text())["rows"]}
+    assert cells == {("fixed_min", 4), ("fixed_min", 6), ("fixed_max", 4), ("fixed_max", 6)}
+    # sweep folders are named by the overrides, with the seed in its own level
+    assert all(f.parent.name == "seed=0" for f in found)
+
+
+def test_subjects_are_spread_over_the_panel():
+    cfg = comanip.compose(["eval.episodes=12"])
+    eps = run_episodes(cfg, 12, seed=0, batch=5)  # three batches
+    assert sorted(eps.info["subject"].tolist()) == sorted(list(range(6)) * 2)

@@ -1,0 +1,101 @@
+"""Metric definitions (DESIGN.md section 6) on hand-made traces."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from comanip.metrics import (
+    JerkMeter,
+    effort,
+    episode_metrics,
+    fitts_fit,
+    jerk,
+    longest_run,
+    mean_ci,
+    summarize,
+)
+
+
+def test_streaming_jerk_equals_trace_jerk():
+    rng = np.random.default_rng(0)
+    v = np.cumsum(rng.normal(size=(3, 500)), axis=1) * 1e-3
+    meter = JerkMeter(3, 0.008, 10.0, dtype=torch.float64)
+    total = torch.zeros(3, dtype=torch.float64)
+    for k in range(500):
+        total += meter.step(torch.tensor(v[:, k]))
+    for b in range(3):
+        assert total[b].item() == pytest.approx(jerk(v[b], 0.008, 10.0), rel=1e-9)
+
+
+def test_jerk_zero_for_rest_and_grows_with_roughness():
+    assert jerk(np.zeros(100), 0.008, 10.0) == 0.0
+    t = np.arange(500) * 0.008
+    smooth = jerk(0.1 * np.sin(2 * np.pi * 0.5 * t), 0.008, 10.0)
+    rough = jerk(0.1 * np.sin(2 * np.pi * 0.5 * t) + 0.002 * np.sin(2 * np.pi * 5 * t), 0.008, 10.0)
+    assert rough > 2 * smooth
+
+
+def test_effort_is_integral_of_power():
+    F = np.full(125, 10.0)
+    v = np.full(125, -0.2)
+    assert effort(F, v, 0.008) == pytest.approx(10 * 0.2 * 1.0)
+
+
+def test_episode_metrics_on_a_handmade_trial():
+    dt, D, W = 0.01, 0.4, 0.02
+    # still for 10 ticks, move at 0.2 m/s for 200 ticks (0.4 m), then hold in the zone
+    v = np.concatenate([np.zeros(10), np.full(200, 0.2), np.zeros(100)])
+    x = np.cumsum(v) * dt
+    F = np.concatenate([np.zeros(10), np.full(200, 20.0), np.zeros(100)])
+    m = episode_metrics(x, v, F, D=D, W=W, dt=dt, hold_ticks=50, jerk_cutoff=10.0)
+    assert m["success"] == 1.0
+    t_reach = int(np.flatnonzero(np.abs(x - D) <= W / 2)[0])
+    assert m["movement_time"] == pytest.approx((t_reach - 10) * dt)
+    assert m["F_ave"] == pytest.approx(20.0)
+    assert m["v_ave"] == pytest.approx(0.2)
+    assert m["overshoot"] == 0.0
+    assert m["effort"] == pytest.approx(20 * 0.2 * 200 * dt)
+
+
+def test_overshoot_and_failure():
+    dt, D, W = 0.01, 0.4, 0.02
+    x = np.array([0.0, 0.2, 0.4, 0.45, 0.40, 0.35, 0.40, 0.40])
+    v = np.gradient(x, dt)
+    m = episode_metrics(x, v, np.ones_like(x), D=D, W=W, dt=dt, hold_ticks=5, jerk_cutoff=10.0)
+    assert m["overshoot"] == 2.0
+    assert m["success"] == 0.0
+
+
+def test_never_reaching_gives_nan_movement_time():
+    x = np.linspace(0, 0.1, 50)
+    m = episode_metrics(
+        x, np.gradient(x, 0.01), np.ones(50), D=0.4, W=0.02, dt=0.01, hold_ticks=5, jerk_cutoff=10.0
+    )
+    assert np.isnan(m["movement_time"]) and m["success"] == 0.0
+
+
+def test_longest_run():
+    assert longest_run(np.array([1, 1, 0, 1, 1, 1, 0], bool)) == 3
+    assert longest_run(np.zeros(4, bool)) == 0
+
+
+def test_fitts_fit_recovers_line():
+    ids = [4, 4, 6, 6, 5]
+    mt = [1.0 + 0.25 * i for i in ids]
+    fit = fitts_fit(ids, mt)
+    assert fit["a"] == pytest.approx(1.0) and fit["b"] == pytest.approx(0.25)
+    assert fit["r2"] == pytest.approx(1.0)
+    with pytest.raises(ValueError):
+        fitts_fit([4, 4], [1.0, 2.0])
+
+
+def test_mean_ci_and_summary_keys():
+    mean, half = mean_ci([1.0, 2.0, 3.0, float("nan")])
+    assert mean == 2.0 and half == pytest.approx(4.303 * 1.0 / np.sqrt(3), rel=1e-3)
+    row = summarize(
+        [{"success": 1.0, "effort": 2.0}, {"success": 0.0, "effort": 4.0}],
+        metrics=("success", "effort"),
+    )
+    assert row["success_rate"] == 0.5 and "success_rate_ci95" in row and row["episodes"] == 2

@@ -1,0 +1,57 @@
+"""The synthetic subject panel and the parametric person."""
+
+from __future__ import annotations
+
+import torch
+
+import comanip
+from comanip.config import PanelConfig
+from comanip.people import Panel, min_jerk
+
+
+def test_panel_is_drawn_from_seed_within_ranges():
+    a, b, c = Panel(PanelConfig(seed=0)), Panel(PanelConfig(seed=0)), Panel(PanelConfig(seed=1))
+    assert torch.equal(a.table, b.table)
+    assert not torch.equal(a.table, c.table)
+    assert a.table.shape == (6, len(a.names))
+    cfg = PanelConfig()
+    for i, name in enumerate(a.names):
+        lo, hi = getattr(cfg, name)
+        assert torch.all(a.table[:, i] >= lo - 1e-6) and torch.all(a.table[:, i] <= hi + 1e-6)
+
+
+def test_min_jerk_profile():
+    s = torch.linspace(0, 1, 101)
+    pos, vel, acc = min_jerk(s)
+    assert pos[0] == 0 and torch.isclose(pos[-1], torch.tensor(1.0))
+    assert torch.isclose(vel.max(), torch.tensor(1.875))
+    assert vel[0] == 0 and abs(vel[-1]) < 1e-5
+    assert torch.all(min_jerk(torch.tensor([1.5]))[0] == 1.0)  # holds at the end
+
+
+def _force_at_start(gain: str) -> torch.Tensor:
+    """Mean F_h over the first half second with every subject, at a fixed gain."""
+    cfg = comanip.compose([f"agent=fixed_{gain}", "id=4"])
+    env = comanip.make_env(cfg, batch_size=6, seed=0)
+    from tensordict import TensorDict
+
+    td = env.reset(TensorDict({"subject": torch.arange(6)}, [6]))
+    forces = []
+    for _ in range(2):
+        td = env.step(td.set("action", torch.full((6,), 2)))["next"]
+        forces.append(td["obs"].reshape(6, -1, 4)[:, :, 1])
+    return torch.cat(forces, 1).abs().mean()
+
+
+def test_person_pushes_less_when_the_robot_helps_more():
+    f_min, f_nom, f_max = (_force_at_start(g) for g in ("min", "nom", "max"))
+    assert f_min > f_nom > f_max > 0
+
+
+def test_force_limit_is_respected():
+    cfg = comanip.compose(["agent=fixed_min", "panel.force_limit=[30,30]"])
+    env = comanip.make_env(cfg, batch_size=6, record=True)
+    td = env.reset()
+    for _ in range(20):
+        td = env.step(td.set("action", torch.full((6,), 2)))["next"]
+    assert env.trace_arrays()["F_h"].abs().max() <= 30.0 + 1e-4
