@@ -248,10 +248,67 @@ class PathsConfig:
         _check(bool(self.cache), "cache", "must not be empty")
 
 
+# --------------------------------------------------------------------------- data
+CONDITIONS = ("min", "nom", "max")  # fixed-gain conditions of the thesis protocol
+
+
+@dataclass
+class SyntheticSourceConfig:
+    """The thesis protocol replayed on the synthetic panel: every subject does ``sessions``
+    sessions of conditions x ids x reps_per_session trials, randomized once per session (the
+    same order for every subject)."""
+
+    kind: str = "synthetic"
+    sessions: int = 10
+    reps_per_session: int = 2
+    conditions: list[str] = field(default_factory=lambda: list(CONDITIONS))
+    ids: list[int] = field(default_factory=lambda: list(FITTS_IDS))
+
+    def validate(self) -> None:
+        _check(self.kind == "synthetic", "kind", "must be 'synthetic' for this schema")
+        _check(self.sessions >= 1, "sessions", "must be >= 1")
+        _check(self.reps_per_session >= 1, "reps_per_session", "must be >= 1")
+        for c in self.conditions:
+            _check(c in CONDITIONS, "conditions", f"unknown condition '{c}', use {CONDITIONS}")
+        for i in self.ids:
+            _check(i in FITTS_IDS, "ids", f"unknown id {i}, use {FITTS_IDS}")
+
+
+@dataclass
+class CsvSourceConfig:
+    """Recorded trials: DIR/manifest.csv plus one CSV per trial (layout in the README)."""
+
+    kind: str = "csv"
+    path: str = ""
+
+    def validate(self) -> None:
+        _check(self.kind == "csv", "kind", "must be 'csv' for this schema")
+        _check(bool(self.path), "path", "give the folder of the recorded trials: source.path=DIR")
+
+
+@dataclass
+class StoreSourceConfig:
+    """An existing trial store (``data.store``), e.g. to export it back to CSV."""
+
+    kind: str = "store"
+
+    def validate(self) -> None:
+        _check(self.kind == "store", "kind", "must be 'store' for this schema")
+
+
+@dataclass
+class DataConfig:
+    store: str = "auto"  # auto: the artifact cache, keyed by the config that makes the store
+    overwrite: bool = False  # replace an existing store at an explicit path
+
+    def validate(self) -> None:
+        _check(bool(self.store), "store", "must be a path or 'auto'")
+
+
 # --------------------------------------------------------------------------- root
 SECTIONS = (
     "plant", "task", "panel", "human", "intent", "schedule", "env", "reward", "agent", "eval",
-    "logger", "paths",
+    "logger", "paths", "data", "source",
 )  # fmt: skip
 
 
@@ -271,6 +328,9 @@ class Config:
     eval: EvalConfig = MISSING
     logger: LoggerConfig = MISSING
     paths: PathsConfig = MISSING
+    data: DataConfig = field(default_factory=DataConfig)
+    source: Any = MISSING  # one schema per option (synthetic, csv, store)
+    export: str | None = None  # collect: also write the store as CSV files into this folder
 
     def __post_init__(self) -> None:
         _check(self.id in FITTS_IDS, "id", f"must be one of {FITTS_IDS}, got {self.id}")
@@ -295,6 +355,7 @@ SCHEMAS: dict[str, dict[str, type]] = {
     "eval": {"eval": EvalConfig},
     "logger": {"logger": LoggerConfig},
     "paths": {"paths": PathsConfig},
+    "source": {"synthetic": SyntheticSourceConfig, "csv": CsvSourceConfig, "store": StoreSourceConfig},
 }
 
 

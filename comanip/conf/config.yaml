@@ -12,6 +12,7 @@ defaults:
   - eval: default
   - logger: csv
   - paths: default
+  - source: synthetic
   - experiment: null
   - _self_
 

@@ -1,0 +1,527 @@
+"""Trial data: the thesis protocol on the synthetic panel, the trial store, CSV import and export.
+
+A **trial store** is a folder:
+
+    manifest.json   format, dt, units, source, D, config hash, data hash, flags
+    trials.csv      one row per trial: trial, subject, id, condition, session, rep, length,
+                    offset, F_r_missing, file
+    ticks/          a tensordict memory-mapped store: the per-tick arrays t, x, v, F_h, F_r, G_H
+                    of all trials end to end (trial i is rows offset[i] : offset[i] + length[i])
+
+It loads lazily (memory maps) and is written atomically: everything goes into a hidden
+temporary folder beside the target, which is renamed into place only when complete.
+
+**Recorded trials** (``source=csv``): a folder with ``manifest.csv`` (columns
+``file,subject,id,condition`` and optionally ``session,rep``) and one CSV per trial with the
+header ``t,x,v,F_h,F_r,G_H`` (SI units; ``F_r`` may be left out). Every problem is reported
+with the file, the row and the column, and nothing is written.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import math
+import os
+import shutil
+import uuid
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDict
+from tqdm.auto import tqdm
+
+FORMAT = "comanip-trials/1"
+SIM_VERSION = "sim-1"  # bump when the simulated people or plant change what a store holds
+TICK_KEYS = ("t", "x", "v", "F_h", "F_r", "G_H")
+UNITS = {"t": "s", "x": "m", "v": "m/s", "F_h": "N", "F_r": "N", "G_H": "1"}
+TRIAL_COLUMNS = (
+    "trial", "subject", "id", "condition", "session", "rep", "length", "offset", "F_r_missing",
+    "file",
+)  # fmt: skip
+CSV_CONDITIONS = ("min", "nom", "max", "adaptive")
+DT = 1.0 / 125.0
+DT_TOLERANCE = 0.05
+
+
+class DataError(ValueError):
+    """Bad trial data or a bad store path; the message says where (file, row, column)."""
+
+
+# --------------------------------------------------------------------------- the store
+@dataclass
+class TrialStore:
+    """A loaded store: the manifest, the per-trial table and lazily mapped tick arrays."""
+
+    path: Path
+    manifest: dict
+    trials: list[dict]
+    ticks: TensorDict
+
+    @classmethod
+    def load(cls, path: str | Path) -> TrialStore:
+        path = Path(path)
+        if not path.exists():
+            raise DataError(f"data.store: no trial store at {path}")
+        meta = path / "manifest.json"
+        if not meta.is_file() or not (path / "ticks").is_dir():
+            raise DataError(f"data.store: {path} is not a trial store (no manifest.json/ticks)")
+        manifest = json.loads(meta.read_text())
+        if manifest.get("format") != FORMAT:
+            raise DataError(f"data.store: {path} has format {manifest.get('format')!r}, need {FORMAT}")
+        with (path / "trials.csv").open(newline="") as f:
+            trials = [_typed_trial(row) for row in csv.DictReader(f)]
+        ticks = TensorDict.load_memmap(path / "ticks")
+        return cls(path, manifest, trials, ticks)
+
+    def __len__(self) -> int:
+        return len(self.trials)
+
+    def trial(self, i: int) -> dict[str, np.ndarray]:
+        """Per-tick arrays of trial i (NumPy views of the memory map)."""
+        row = self.trials[i]
+        sl = slice(row["offset"], row["offset"] + row["length"])
+        return {k: self.ticks[k][sl].numpy() for k in TICK_KEYS}
+
+    def select(self, **where) -> list[int]:
+        """Indices of trials whose manifest fields equal the given values."""
+        return [i for i, r in enumerate(self.trials) if all(r[k] == v for k, v in where.items())]
+
+    @property
+    def data_hash(self) -> str:
+        return self.manifest["data_hash"]
+
+
+def _typed_trial(row: dict) -> dict:
+    out = dict(row)
+    for key in ("trial", "subject", "id", "session", "rep", "length", "offset"):
+        out[key] = int(row[key])
+    out["F_r_missing"] = row["F_r_missing"] in ("1", "True", "true")
+    return out
+
+
+def write_store(
+    path: str | Path,
+    trials: list[dict],
+    arrays: list[dict[str, np.ndarray]],
+    *,
+    source: str,
+    D: float,
+    config_hash: str,
+    overwrite: bool = False,
+) -> Path:
+    """Write a store atomically. ``trials[i]`` describes ``arrays[i]`` (keys TICK_KEYS)."""
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise DataError(f"data.store: {path} exists; pass data.overwrite=true to replace it")
+    if not trials:
+        raise DataError("no trials to write")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.parent / f".{path.name}.tmp-{uuid.uuid4().hex[:8]}"
+    try:
+        _write_into(tmp, trials, arrays, source=source, D=D, config_hash=config_hash)
+        _swap_into_place(tmp, path)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return path
+
+
+def _write_into(tmp: Path, trials, arrays, *, source, D, config_hash) -> None:
+    tmp.mkdir(parents=True)
+    lengths = [len(a["t"]) for a in arrays]
+    offsets = np.concatenate(([0], np.cumsum(lengths)[:-1])).astype(int)
+    flat = {
+        k: torch.from_numpy(np.concatenate([a[k] for a in arrays]).astype(np.float32))
+        for k in TICK_KEYS
+    }
+    ticks = TensorDict(flat, batch_size=[int(sum(lengths))])
+    ticks.memmap_(tmp / "ticks")
+    rows = []
+    for i, (t, n, off) in enumerate(zip(trials, lengths, offsets, strict=True)):
+        row = {k: t.get(k, "") for k in TRIAL_COLUMNS}
+        row.update(trial=i, length=int(n), offset=int(off))
+        row["F_r_missing"] = int(bool(t.get("F_r_missing", False)))
+        rows.append(row)
+    with (tmp / "trials.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=TRIAL_COLUMNS, lineterminator="\n")
+        w.writeheader()
+        w.writerows(rows)
+    data_hash = _hash_arrays(flat, rows)
+    manifest = {
+        "format": FORMAT,
+        "source": source,
+        "dt": DT,
+        "D": D,
+        "units": UNITS,
+        "n_trials": len(rows),
+        "n_ticks": int(sum(lengths)),
+        "config_hash": config_hash,
+        "data_hash": data_hash,
+        "flags": {"F_r_missing_trials": int(sum(r["F_r_missing"] for r in rows))},
+    }
+    (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+
+
+def _hash_arrays(flat: dict[str, torch.Tensor], rows: list[dict]) -> str:
+    h = hashlib.sha256()
+    for k in TICK_KEYS:
+        h.update(k.encode())
+        h.update(flat[k].numpy().tobytes())
+    h.update(json.dumps(rows, sort_keys=True, default=str).encode())
+    return h.hexdigest()[:16]
+
+
+def _swap_into_place(tmp: Path, path: Path) -> None:
+    if not path.exists():
+        os.replace(tmp, path)
+        return
+    old = path.parent / f".{path.name}.old-{uuid.uuid4().hex[:8]}"
+    os.replace(path, old)
+    try:
+        os.replace(tmp, path)
+    except BaseException:
+        os.replace(old, path)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+
+
+# --------------------------------------------------------------------------- config hash
+def config_hash(cfg: DictConfig) -> str:
+    """Hash of everything that decides what a synthetic store holds."""
+    parts = {
+        k: OmegaConf.to_container(cfg[k], resolve=True)
+        for k in ("plant", "task", "panel", "human", "source")
+    }
+    parts["seed"] = int(cfg.seed)
+    parts["sim"] = SIM_VERSION
+    text = json.dumps(parts, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def default_store_path(cfg: DictConfig) -> Path:
+    return Path(cfg.paths.cache) / "stores" / f"trials-{config_hash(cfg)}"
+
+
+def store_path(cfg: DictConfig) -> Path:
+    return default_store_path(cfg) if cfg.data.store == "auto" else Path(cfg.data.store)
+
+
+# --------------------------------------------------------------------------- the protocol
+def protocol(cfg: DictConfig) -> list[dict]:
+    """The thesis protocol: per subject, sessions of randomized trials (same order for all)."""
+    src = cfg.source
+    cells = [
+        (cond, int(fid), rep)
+        for cond in src.conditions
+        for fid in src.ids
+        for rep in range(int(src.reps_per_session))
+    ]
+    gen = torch.Generator().manual_seed(int(cfg.seed))
+    orders = [torch.randperm(len(cells), generator=gen).tolist() for _ in range(int(src.sessions))]
+    trials = []
+    for subject in range(int(cfg.panel.n_subjects)):
+        for session, order in enumerate(orders):
+            for k in order:
+                cond, fid, rep = cells[k]
+                trials.append(
+                    {
+                        "subject": subject,
+                        "id": fid,
+                        "condition": cond,
+                        "session": session,
+                        "rep": session * int(src.reps_per_session) + rep,
+                    }
+                )
+    return trials
+
+
+def collect_synthetic(cfg: DictConfig, progress: bool = True) -> tuple[list[dict], list[dict]]:
+    """Replay the protocol on the panel, all trials in one batch (so the data does not depend
+    on a batch size setting)."""
+    from comanip.evaluation import run_episodes
+
+    trials = protocol(cfg)
+    gains = {c: float(cfg.plant[f"G_{c}"]) for c in ("min", "nom", "max")}
+    reset = {
+        "subject": torch.tensor([t["subject"] for t in trials]),
+        "fitts_id": torch.tensor([float(t["id"]) for t in trials]),
+        "G_fixed": torch.tensor([gains[t["condition"]] for t in trials]),
+    }
+    fixed = OmegaConf.merge(cfg, {"agent": {"kind": "fixed", "gain": "nom"}})
+    eps = run_episodes(
+        fixed, len(trials), seed=int(cfg.seed), batch=len(trials), reset=reset,
+        progress=progress, desc="collect",
+    )  # fmt: skip
+    dt = float(cfg.plant.dt)
+    arrays = []
+    for i in range(eps.count):
+        n = int(eps.info["length"][i])
+        a = {k: eps.trace(i, k).astype(np.float32) for k in ("x", "v", "F_h", "F_r", "G_H")}
+        a["t"] = (np.arange(n) * dt).astype(np.float32)
+        arrays.append(a)
+    return trials, arrays
+
+
+# --------------------------------------------------------------------------- CSV import
+MANIFEST_REQUIRED = ("file", "subject", "id", "condition")
+MANIFEST_OPTIONAL = ("session", "rep")
+
+
+class _Errors:
+    def __init__(self, limit: int = 50):
+        self.items: list[str] = []
+        self.limit = limit
+
+    def add(self, where: str, row: int | None, column: str | None, message: str) -> None:
+        loc = where + (f", row {row}" if row is not None else "") + (
+            f", column {column}" if column else ""
+        )
+        self.items.append(f"{loc}: {message}")
+
+    def raise_if_any(self) -> None:
+        if self.items:
+            shown = self.items[: self.limit]
+            more = len(self.items) - len(shown)
+            tail = f"\n... and {more} more" if more else ""
+            raise DataError(
+                f"{len(self.items)} problem(s) in the recorded trials; nothing was written:\n"
+                + "\n".join(shown)
+                + tail
+            )
+
+
+def _read_csv(path: Path) -> tuple[list[str], list[list[str]]]:
+    with path.open(newline="", encoding="utf-8-sig") as f:  # tolerate a spreadsheet's BOM
+        rows = [r for r in csv.reader(f) if any(cell.strip() for cell in r)]
+    if not rows:
+        return [], []
+    return [h.strip() for h in rows[0]], rows[1:]
+
+
+def read_manifest(folder: Path, errors: _Errors) -> list[dict]:
+    path = folder / "manifest.csv"
+    if not path.is_file():
+        errors.add("manifest.csv", None, None, f"missing (expected in {folder})")
+        return []
+    header, rows = _read_csv(path)
+    for col in MANIFEST_REQUIRED:
+        if col not in header:
+            errors.add("manifest.csv", 1, col, "missing column")
+    for col in header:
+        if col not in MANIFEST_REQUIRED + MANIFEST_OPTIONAL:
+            errors.add("manifest.csv", 1, col or "(empty)", _unknown_column_hint(col))
+    if errors.items:
+        return []
+    out = []
+    for r, cells in enumerate(rows, start=2):
+        if len(cells) != len(header):
+            errors.add("manifest.csv", r, None, f"{len(cells)} cells, header has {len(header)}")
+            continue
+        rec = dict(zip(header, (c.strip() for c in cells), strict=True))
+        entry = {"file": rec["file"], "row": r}
+        entry["subject"] = _int_cell(rec["subject"], "manifest.csv", r, "subject", errors, low=0)
+        fid = _int_cell(rec["id"], "manifest.csv", r, "id", errors)
+        if fid is not None and fid not in (4, 6):
+            errors.add("manifest.csv", r, "id", f"must be 4 or 6, got {fid}")
+        entry["id"] = fid
+        if rec["condition"] not in CSV_CONDITIONS:
+            errors.add(
+                "manifest.csv", r, "condition",
+                f"must be one of {', '.join(CSV_CONDITIONS)}, got {rec['condition']!r}",
+            )  # fmt: skip
+        entry["condition"] = rec["condition"]
+        for opt in MANIFEST_OPTIONAL:
+            value = rec.get(opt, "")
+            entry[opt] = _int_cell(value, "manifest.csv", r, opt, errors, low=0) if value else -1
+        if not rec["file"]:
+            errors.add("manifest.csv", r, "file", "empty file name")
+        elif not (folder / rec["file"]).is_file():
+            errors.add("manifest.csv", r, "file", f"file {rec['file']!r} not found in {folder}")
+        out.append(entry)
+    return out
+
+
+def _unknown_column_hint(col: str) -> str:
+    hint = "unknown column"
+    if col in ("", "Unnamed: 0", "index"):
+        hint += " (an index column? write the CSV with index=False)"
+    return hint
+
+
+def _int_cell(value: str, where: str, row: int, col: str, errors: _Errors, low: int | None = None):
+    try:
+        number = float(value)
+        if not number.is_integer():
+            raise ValueError
+        number = int(number)
+    except ValueError:
+        errors.add(where, row, col, f"not an integer: {value!r}")
+        return None
+    if low is not None and number < low:
+        errors.add(where, row, col, f"must be >= {low}, got {number}")
+        return None
+    return number
+
+
+def read_trial(path: Path, name: str, errors: _Errors) -> tuple[dict[str, np.ndarray] | None, bool]:
+    """One trial CSV -> arrays (float64) and whether F_r was missing."""
+    header, rows = _read_csv(path)
+    before = len(errors.items)
+    required = [k for k in TICK_KEYS if k != "F_r"]
+    for col in required:
+        if col not in header:
+            errors.add(name, 1, col, "missing column")
+    for col in header:
+        if col not in TICK_KEYS:
+            errors.add(name, 1, col or "(empty)", _unknown_column_hint(col))
+    if len(set(header)) != len(header):
+        errors.add(name, 1, None, "duplicate column names")
+    if len(errors.items) > before:
+        return None, False
+    if not rows:
+        errors.add(name, None, None, "no samples")
+        return None, False
+    data = np.full((len(rows), len(header)), np.nan)
+    for r, cells in enumerate(rows, start=2):
+        if len(cells) != len(header):
+            errors.add(name, r, None, f"{len(cells)} cells, header has {len(header)}")
+            continue
+        for c, cell in enumerate(cells):
+            try:
+                value = float(cell)
+            except ValueError:
+                errors.add(name, r, header[c], f"not a number: {cell!r}")
+                continue
+            if not math.isfinite(value):
+                errors.add(name, r, header[c], f"not finite: {cell.strip()!r}")
+            data[r - 2, c] = value
+    if len(errors.items) > before:
+        return None, False
+    arrays = {col: data[:, c] for c, col in enumerate(header)}
+    _check_time(arrays["t"], name, errors)
+    if len(errors.items) > before:
+        return None, False
+    missing = "F_r" not in arrays
+    if missing:
+        arrays["F_r"] = np.full(len(rows), np.nan)
+    return arrays, missing
+
+
+def _check_time(t: np.ndarray, name: str, errors: _Errors) -> None:
+    dt = np.diff(t)
+    bad = np.flatnonzero(dt <= 0)
+    if bad.size:
+        r = int(bad[0]) + 3  # header is row 1, the first sample row 2; dt[i] ends at sample i+1
+        errors.add(name, r, "t", f"time not strictly increasing ({t[bad[0]]!r} then {t[bad[0] + 1]!r})")
+        return
+    off = np.flatnonzero(np.abs(dt - DT) > DT_TOLERANCE * DT)
+    if off.size:
+        r = int(off[0]) + 3
+        errors.add(
+            name, r, "t",
+            f"sample interval {dt[off[0]]:.6g} s is off 1/125 s by more than 5 %; resample the "
+            "trial to 125 Hz first (e.g. linear interpolation onto t = k / 125)",
+        )  # fmt: skip
+
+
+def import_csv(folder: str | Path, progress: bool = True) -> tuple[list[dict], list[dict]]:
+    """Read and validate a folder of recorded trials; raises :class:`DataError` listing all
+    problems (file, row, column) before anything is written."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise DataError(f"source.path: {folder} is not a folder")
+    errors = _Errors()
+    entries = read_manifest(folder, errors)
+    errors.raise_if_any()
+    trials, arrays = [], []
+    for e in tqdm(entries, desc="import", disable=not progress or len(entries) < 50, leave=False):
+        a, missing = read_trial(folder / e["file"], e["file"], errors)
+        if a is None:
+            continue
+        trials.append(
+            {
+                "subject": e["subject"], "id": e["id"], "condition": e["condition"],
+                "session": e["session"], "rep": e["rep"], "F_r_missing": missing, "file": e["file"],
+            }
+        )  # fmt: skip
+        arrays.append({k: a[k].astype(np.float32) for k in TICK_KEYS})
+    errors.raise_if_any()
+    return trials, arrays
+
+
+# --------------------------------------------------------------------------- CSV export
+def export_csv(store: TrialStore, folder: str | Path, overwrite: bool = False) -> Path:
+    """Write a store back to the import layout (atomically, like a store)."""
+    folder = Path(folder)
+    if folder.exists() and any(folder.iterdir()) and not overwrite:
+        raise DataError(f"export: {folder} exists and is not empty; pass data.overwrite=true")
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = folder.parent / f".{folder.name}.tmp-{uuid.uuid4().hex[:8]}"
+    try:
+        tmp.mkdir()
+        manifest = []
+        for i, row in enumerate(store.trials):
+            name = f"trial_{i:04d}.csv"
+            a = store.trial(i)
+            cols = [k for k in TICK_KEYS if not (k == "F_r" and row["F_r_missing"])]
+            _write_trial_csv(tmp / name, cols, [a[k] for k in cols])
+            manifest.append(
+                {
+                    "file": name, "subject": row["subject"], "id": row["id"],
+                    "condition": row["condition"], "session": row["session"], "rep": row["rep"],
+                }
+            )  # fmt: skip
+        with (tmp / "manifest.csv").open("w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(manifest[0]), lineterminator="\n")
+            w.writeheader()
+            w.writerows(manifest)
+        if folder.exists():
+            shutil.rmtree(folder)
+        os.replace(tmp, folder)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return folder
+
+
+def _write_trial_csv(path: Path, cols: list[str], arrays: Iterable[np.ndarray]) -> None:
+    # float32 values printed with 9 significant digits read back bit for bit
+    table = np.column_stack([np.asarray(a, dtype=np.float32) for a in arrays])
+    with path.open("w", newline="") as f:
+        f.write(",".join(cols) + "\n")
+        for row in table:
+            f.write(",".join(f"{v:.9g}" for v in row) + "\n")
+
+
+# --------------------------------------------------------------------------- entry helpers
+def build_store(cfg: DictConfig, progress: bool = True) -> Path:
+    """Collect or import per ``cfg.source`` and write the store at ``data.store``."""
+    path = store_path(cfg)
+    kind = cfg.source.kind
+    if kind == "synthetic":
+        trials, arrays = collect_synthetic(cfg, progress=progress)
+        source, chash = "synthetic", config_hash(cfg)
+    elif kind == "csv":
+        trials, arrays = import_csv(cfg.source.path, progress=progress)
+        source, chash = f"csv:{Path(cfg.source.path).resolve()}", "import"
+    else:
+        raise DataError(f"source.kind: cannot build a store from '{kind}'")
+    return write_store(
+        path, trials, arrays, source=source, D=float(cfg.task.D), config_hash=chash,
+        overwrite=bool(cfg.data.overwrite) or cfg.data.store == "auto",
+    )  # fmt: skip
+
+
+def resolve_store(cfg: DictConfig, progress: bool = True, say=print) -> TrialStore:
+    """The store at ``data.store``; with ``auto``, build the synthetic one if it is missing."""
+    path = store_path(cfg)
+    if cfg.data.store == "auto" and not path.exists():
+        say(f"comanip: no trial store for this config yet; collecting it into {path}")
+        build_store(cfg, progress=progress)
+    return TrialStore.load(path)
