@@ -60,9 +60,10 @@ def group_means(per_trial: list[dict]) -> list[dict]:
         row = {"condition": cond, "id": fid, "trials": len(sel)}
         for m in (*METRICS, "peak_force", "peak_speed"):
             vals = np.array([t[m] for t in sel], dtype=float)
+            vals = vals[~np.isnan(vals)]  # movement time is NaN for a trial that never arrived
             name = "success_rate" if m == "success" else m
-            row[name] = float(np.nanmean(vals))
-            row[f"{name}_sd"] = float(np.nanstd(vals, ddof=1)) if len(vals) > 1 else float("nan")
+            row[name] = float(vals.mean()) if vals.size else float("nan")
+            row[f"{name}_sd"] = float(vals.std(ddof=1)) if vals.size > 1 else float("nan")
         rows.append(row)
     return rows
 
@@ -219,7 +220,8 @@ def fig_fitts(per_trial, fits, conditions, path: Path) -> Path:
                     label=f"G_{cond}: MT = {f['a']:.2f} + {f['b']:.2f} ID")  # fmt: skip
     ax.set_xlabel("index of difficulty (bits)")
     ax.set_ylabel("movement time (s)")
-    ax.legend(fontsize=8)
+    if fits:
+        ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     return _save(fig, path)
 
@@ -277,7 +279,9 @@ def summary_markdown(result: dict) -> str:
     lines.append("|---|---:|---:|" + "---:|" * len(cols))
     for r in result["means"]:
         cells = [f"{r[k]:.{d}f} ± {r[k + '_sd']:.{d}f}" for k, _, d in cols]
-        lines.append(f"| {r['condition']} | {r['id']} | {r['trials']} | " + " | ".join(cells) + " |")
+        lines.append(
+            f"| {r['condition']} | {r['id']} | {r['trials']} | " + " | ".join(cells) + " |"
+        )
     lines += ["", "(mean ± standard deviation over trials)", "", "## Fitts' law", ""]
     lines.append("| condition | a (s) | b (s/bit) | R² |")
     lines.append("|---|---:|---:|---:|")

@@ -355,7 +355,11 @@ SCHEMAS: dict[str, dict[str, type]] = {
     "eval": {"eval": EvalConfig},
     "logger": {"logger": LoggerConfig},
     "paths": {"paths": PathsConfig},
-    "source": {"synthetic": SyntheticSourceConfig, "csv": CsvSourceConfig, "store": StoreSourceConfig},
+    "source": {
+        "synthetic": SyntheticSourceConfig,
+        "csv": CsvSourceConfig,
+        "store": StoreSourceConfig,
+    },
 }
 
 

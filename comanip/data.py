@@ -73,7 +73,9 @@ class TrialStore:
             raise DataError(f"data.store: {path} is not a trial store (no manifest.json/ticks)")
         manifest = json.loads(meta.read_text())
         if manifest.get("format") != FORMAT:
-            raise DataError(f"data.store: {path} has format {manifest.get('format')!r}, need {FORMAT}")
+            raise DataError(
+                f"data.store: {path} has format {manifest.get('format')!r}, need {FORMAT}"
+            )
         with (path / "trials.csv").open(newline="") as f:
             trials = [_typed_trial(row) for row in csv.DictReader(f)]
         ticks = TensorDict.load_memmap(path / "ticks")
@@ -279,8 +281,10 @@ class _Errors:
         self.limit = limit
 
     def add(self, where: str, row: int | None, column: str | None, message: str) -> None:
-        loc = where + (f", row {row}" if row is not None else "") + (
-            f", column {column}" if column else ""
+        loc = (
+            where
+            + (f", row {row}" if row is not None else "")
+            + (f", column {column}" if column else "")
         )
         self.items.append(f"{loc}: {message}")
 
@@ -307,7 +311,7 @@ def _read_csv(path: Path) -> tuple[list[str], list[list[str]]]:
 def read_manifest(folder: Path, errors: _Errors) -> list[dict]:
     path = folder / "manifest.csv"
     if not path.is_file():
-        errors.add("manifest.csv", None, None, f"missing (expected in {folder})")
+        errors.add("manifest.csv", None, None, "missing (the folder needs a manifest.csv)")
         return []
     header, rows = _read_csv(path)
     for col in MANIFEST_REQUIRED:
@@ -342,7 +346,7 @@ def read_manifest(folder: Path, errors: _Errors) -> list[dict]:
         if not rec["file"]:
             errors.add("manifest.csv", r, "file", "empty file name")
         elif not (folder / rec["file"]).is_file():
-            errors.add("manifest.csv", r, "file", f"file {rec['file']!r} not found in {folder}")
+            errors.add("manifest.csv", r, "file", f"file {rec['file']!r} not found")
         out.append(entry)
     return out
 
@@ -393,6 +397,9 @@ def read_trial(path: Path, name: str, errors: _Errors) -> tuple[dict[str, np.nda
             errors.add(name, r, None, f"{len(cells)} cells, header has {len(header)}")
             continue
         for c, cell in enumerate(cells):
+            if not cell.strip():
+                errors.add(name, r, header[c], "missing value (empty cell)")
+                continue
             try:
                 value = float(cell)
             except ValueError:
@@ -418,7 +425,8 @@ def _check_time(t: np.ndarray, name: str, errors: _Errors) -> None:
     bad = np.flatnonzero(dt <= 0)
     if bad.size:
         r = int(bad[0]) + 3  # header is row 1, the first sample row 2; dt[i] ends at sample i+1
-        errors.add(name, r, "t", f"time not strictly increasing ({t[bad[0]]!r} then {t[bad[0] + 1]!r})")
+        a, b = float(t[bad[0]]), float(t[bad[0] + 1])
+        errors.add(name, r, "t", f"time not strictly increasing ({a:.6g} s, then {b:.6g} s)")
         return
     off = np.flatnonzero(np.abs(dt - DT) > DT_TOLERANCE * DT)
     if off.size:

@@ -13,6 +13,8 @@ from comanip.env import make_env
 
 GROUPS = sorted(p.name for p in CONF_DIR.iterdir() if p.is_dir())
 OPTIONS = [(g, f.stem) for g in GROUPS for f in sorted((CONF_DIR / g).glob("*.yaml"))]
+# options that need a value the user must give
+REQUIRED = {("source", "csv"): ["source.path=recorded_trials"]}
 
 
 def test_required_groups_exist():
@@ -32,10 +34,7 @@ def test_required_groups_exist():
 
 @pytest.mark.parametrize(("group", "option"), OPTIONS, ids=[f"{g}={o}" for g, o in OPTIONS])
 def test_every_option_composes_and_instantiates(compose_cfg, group, option):
-    key = f"+experiment={option}" if group == "experiment" else f"{group}={option}"
-    if group == "experiment":
-        key = f"experiment={option}"
-    cfg = compose_cfg([key])
+    cfg = compose_cfg([f"{group}={option}", *REQUIRED.get((group, option), [])])
     obj = validate(cfg)
     assert isinstance(obj, Config)
     env = make_env(cfg, batch_size=2)
@@ -49,6 +48,11 @@ def test_every_registry_schema_has_an_option(group):
     texts = [f.read_text() for f in (CONF_DIR / group).glob("*.yaml")]
     for name in SCHEMAS[group]:
         assert any(f"/schema/{group}/{name}@_here_" in t for t in texts), (group, name)
+
+
+def test_csv_source_needs_a_path():
+    with pytest.raises(ConfigError, match="source.path"):
+        comanip.compose(["source=csv"])
 
 
 def test_top_level_id_and_seed(compose_cfg):
