@@ -54,12 +54,18 @@ class Episodes:
         return Episodes(traces, info)
 
 
-def rollout(env, policy, reset: TensorDict | None = None) -> None:
-    """Step every episode of ``env`` to its end (success or time limit), no auto-reset."""
+def rollout(env, policy, reset: TensorDict | None = None, on_step=None) -> None:
+    """Step every episode of ``env`` to its end (success or time limit), no auto-reset.
+
+    ``on_step(finished)`` is called after each decision with the number of finished episodes.
+    """
     td = env.reset(reset)
     for _ in range(env.max_steps):
         td = env.step(policy(td))["next"]
-        if bool(td["done"].all()):
+        finished = int(td["done"].sum())
+        if on_step is not None:
+            on_step(finished)
+        if finished == env.n:
             break
 
 
@@ -91,13 +97,17 @@ def run_episodes(
         chosen = {"subject": torch.arange(start, start + n) % n_subjects}
         if reset is not None:
             chosen.update({key: torch.as_tensor(v)[start : start + n] for key, v in reset.items()})
+        done_before = bar.n
+
+        def advance(finished: int, base: int = done_before) -> None:
+            bar.update(base + finished - bar.n)
+
         with torch.no_grad():
-            rollout(env, policy, TensorDict(chosen, batch_size=[n]))
+            rollout(env, policy, TensorDict(chosen, batch_size=[n]), on_step=advance)
         info = {key: val.numpy() for key, val in env.episode_info().items()}
         traces = {key: val.numpy().copy() for key, val in env.trace_arrays().items()}
         longest = int(info["length"].max())
         parts.append(Episodes({k_: v[:, :longest] for k_, v in traces.items()}, info))
-        bar.update(n)
     bar.close()
     return Episodes.concat(parts)
 
