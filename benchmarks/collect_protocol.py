@@ -36,7 +36,8 @@ def main() -> None:
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
     print("| trials | stored ticks | wall time (s) | ticks/s | peak RSS before / after (MB) |")
     print("|---:|---:|---:|---:|---:|")
-    print(f"| {len(store)} | {ticks:,} | {wall:.1f} | {ticks / wall:,.0f} | {before:.0f} / {after:.0f} |")
+    rss = f"{before:.0f} / {after:.0f}"
+    print(f"| {len(store)} | {ticks:,} | {wall:.1f} | {ticks / wall:,.0f} | {rss} |")
 
 
 if __name__ == "__main__":

@@ -142,13 +142,48 @@ class ParametricHumanConfig:
 # --------------------------------------------------------------------------- intent
 @dataclass
 class IntentConfig:
-    kind: str = "none"  # none: K_HII = 0 (the schedule then holds G_nom)
+    """The intent estimator (thesis Table 3.1) and how it is labelled and fitted."""
+
+    kind: str = "none"  # none: K_HII = 0 (the schedule then holds G_nom); ann: the MLP
     window: int = 40  # ticks of (v, F_h) the estimator reads
-    checkpoint: str = "auto"
+    checkpoint: str = "auto"  # auto: the cache (fitted on demand); or a path
+    # labels (thesis section 3.2)
+    threshold: float = 0.015  # m/s: moving once v exceeds it
+    peak_smoothing: float = 0.1  # s moving average on F_h before finding its peak
+    # network and fit (Table 3.1)
+    hidden: list[int] = field(default_factory=lambda: [50, 50, 50, 50, 50])
+    leaky_slope: float = 0.01
+    l2: float = 0.001  # on the weights, as a Keras kernel regularizer: l2 * sum(w^2)
+    lr: float = 0.001
+    batch: int = 1000
+    epochs: int = 1000
+    patience: int = 20  # early stopping on validation loss; 0 = off
+    fit_seed: int = 0
 
     def validate(self) -> None:
-        _check(self.kind in ("none",), "kind", f"unknown intent estimator '{self.kind}'")
+        kinds = ("none", "ann")
+        _check(self.kind in kinds, "kind", f"unknown intent estimator '{self.kind}', use {kinds}")
         _check(self.window >= 1, "window", "must be >= 1")
+        _check(self.threshold > 0, "threshold", "must be > 0")
+        _check(self.peak_smoothing >= 0, "peak_smoothing", "must be >= 0")
+        _check(len(self.hidden) >= 1 and min(self.hidden) >= 1, "hidden", "layer sizes >= 1")
+        _check(self.l2 >= 0, "l2", "must be >= 0")
+        _positive(self, "lr", "batch", "epochs")
+        _check(self.patience >= 0, "patience", "must be >= 0")
+
+
+@dataclass
+class SplitConfig:
+    """How fit_intent (and fit_human) hold data out: by trial (75/25) or one subject out."""
+
+    kind: str = "trials"  # trials | subject
+    train_fraction: float = 0.75
+    holdout_subject: int = 0  # split=subject: the subject left out
+
+    def validate(self) -> None:
+        _check(self.kind in ("trials", "subject"), "kind", "trials | subject")
+        _check(0 < self.train_fraction < 1, "train_fraction", "must be in (0, 1)")
+        _check(self.holdout_subject >= 0, "holdout_subject", "must be >= 0")
 
 
 # --------------------------------------------------------------------------- schedule
@@ -156,7 +191,7 @@ class IntentConfig:
 class ScheduleConfig:
     """G_H = G_min + (G_max - G_min) sigmoid(alpha I + beta), I = integral of c a K_HII dt."""
 
-    c: float = 1.0
+    c: float = 2.5  # reaches near G_max over a typical acceleration phase (~0.5 s)
     alpha: float = 3.0
     I_lim: float = 2.0
 
@@ -210,6 +245,17 @@ class FixedAgentConfig:
     def validate(self) -> None:
         _check(self.kind == "fixed", "kind", "must be 'fixed' for this schema")
         _check(self.gain in ("min", "nom", "max"), "gain", f"min|nom|max, got '{self.gain}'")
+
+
+@dataclass
+class AnnAgentConfig:
+    """ANN-only: the intent-driven schedule with the multiplier always 1 (no learning)."""
+
+    kind: str = "ann"
+    checkpoint: str = "none"
+
+    def validate(self) -> None:
+        _check(self.kind == "ann", "kind", "must be 'ann' for this schema")
 
 
 # --------------------------------------------------------------------------- eval
@@ -308,7 +354,7 @@ class DataConfig:
 # --------------------------------------------------------------------------- root
 SECTIONS = (
     "plant", "task", "panel", "human", "intent", "schedule", "env", "reward", "agent", "eval",
-    "logger", "paths", "data", "source",
+    "logger", "paths", "data", "source", "split",
 )  # fmt: skip
 
 
@@ -330,6 +376,7 @@ class Config:
     paths: PathsConfig = MISSING
     data: DataConfig = field(default_factory=DataConfig)
     source: Any = MISSING  # one schema per option (synthetic, csv, store)
+    split: SplitConfig = MISSING
     export: str | None = None  # collect: also write the store as CSV files into this folder
 
     def __post_init__(self) -> None:
@@ -351,10 +398,11 @@ SCHEMAS: dict[str, dict[str, type]] = {
     "intent": {"intent": IntentConfig},
     "schedule": {"schedule": ScheduleConfig},
     "env": {"env": EnvConfig},
-    "agent": {"fixed": FixedAgentConfig},
+    "agent": {"fixed": FixedAgentConfig, "ann": AnnAgentConfig},
     "eval": {"eval": EvalConfig},
     "logger": {"logger": LoggerConfig},
     "paths": {"paths": PathsConfig},
+    "split": {"split": SplitConfig},
     "source": {
         "synthetic": SyntheticSourceConfig,
         "csv": CsvSourceConfig,

@@ -448,7 +448,12 @@ def import_csv(folder: str | Path, progress: bool = True) -> tuple[list[dict], l
     entries = read_manifest(folder, errors)
     errors.raise_if_any()
     trials, arrays = [], []
-    for e in tqdm(entries, desc="import", disable=not progress or len(entries) < 50, leave=False):
+    for e in tqdm(
+        entries,
+        desc="import",
+        disable=None if progress and len(entries) >= 50 else True,
+        leave=False,
+    ):
         a, missing = read_trial(folder / e["file"], e["file"], errors)
         if a is None:
             continue

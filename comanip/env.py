@@ -62,6 +62,8 @@ class CoManipEnv(EnvBase):
         self.task = Task(cfg.task.D, cfg.task.hold_time, cfg.task.time_limit, self.dt)
         self.human = make_human(cfg, self.dt)
         self.intent = make_intent(cfg)
+        self.needs_window = bool(getattr(self.intent, "needs_window", False))
+        self.window = int(cfg.intent.window)
         self.schedule = make_schedule(cfg)
         self.multipliers = torch.tensor(list(cfg.env.multipliers), dtype=torch.float32)
         self.decision_ticks = int(cfg.env.decision_ticks)
@@ -112,6 +114,7 @@ class CoManipEnv(EnvBase):
                 "x": z.clone(), "v": z.clone(), "a": z.clone(), "F_h": z.clone(),
                 "F_r": z.clone(), "G_H": torch.full((n,), float(self.cfg.plant.G_nom)),
                 "K_HII": z.clone(), "intent_probs": torch.full((n, 3), 1.0 / 3.0),
+                "intent_window": torch.zeros(n, self.window if self.needs_window else 1, 2),
                 "I": z.clone(), "multiplier": torch.ones(n),
                 "G_fixed": torch.full((n,), self.default_G_fixed),
                 "tick": torch.zeros(n, dtype=torch.long),
@@ -166,6 +169,7 @@ class CoManipEnv(EnvBase):
         for key in ("x", "v", "a", "F_h", "F_r", "K_HII", "I", "effort", "jerk"):
             sim[key][mask] = 0.0
         sim["intent_probs"][mask] = 1.0 / 3.0
+        sim["intent_window"][mask] = 0.0
         sim["multiplier"][mask] = 1.0
         sim["tick"][mask] = 0
         sim["done"][mask] = False
@@ -215,6 +219,9 @@ class CoManipEnv(EnvBase):
         x, v, a = self.plant.step(self.plant_state, sim["F_h"], sim["G_H"])
         sim["x"], sim["v"], sim["a"] = x, v, a
         sim["F_r"] = self.plant.robot_force(sim["F_h"], v, a)
+        if self.needs_window:  # the estimator sees (v, F_h) up to the last completed tick
+            latest = torch.stack((v, sim["F_h"]), -1)[:, None]
+            sim["intent_window"] = torch.cat((sim["intent_window"][:, 1:], latest), 1)
         tick = sim["tick"]
         success, truncated = self.task.update(self.task_state, x, tick, active)
         if self.record:

@@ -22,7 +22,7 @@ from tqdm.auto import tqdm
 
 from comanip.agents import controller_name, make_policy
 from comanip.env import TRACE_KEYS, make_env
-from comanip.metrics import METRICS, episode_metrics, summarize
+from comanip.metrics import METRICS, episode_metrics, gain_shape, summarize
 from comanip.utils import atomic_write, write_json
 
 ROW_KEYS = ("controller", "human", "id", "episodes")
@@ -90,7 +90,7 @@ def run_episodes(
     n_subjects = int(cfg.panel.n_subjects)
     parts = []
     starts = range(0, episodes, batch)
-    bar = tqdm(total=episodes, desc=desc, disable=not progress, leave=False)
+    bar = tqdm(total=episodes, desc=desc, disable=None if progress else True, leave=False)
     for k, start in enumerate(starts):
         n = min(batch, episodes - start)
         env = make_env(cfg, batch_size=n, record=True, seed=seed + 7919 * k)
@@ -128,6 +128,12 @@ def measure(cfg: DictConfig, eps: Episodes) -> list[dict[str, float]]:
             hold_ticks=hold_ticks,
             jerk_cutoff=float(cfg.env.jerk_cutoff),
         )
+        shape = gain_shape(
+            eps.trace(i, "G_H"), eps.trace(i, "v"), eps.trace(i, "x"), D=float(cfg.task.D),
+            W=float(eps.info["W"][i]), G_min=float(cfg.plant.G_min), G_nom=float(cfg.plant.G_nom),
+            G_max=float(cfg.plant.G_max),
+        )  # fmt: skip
+        m["gain_shape"] = float(shape["all"])
         m["subject"] = int(eps.info["subject"][i])
         m["id"] = int(round(float(eps.info["fitts_id"][i])))
         out.append(m)
@@ -138,7 +144,7 @@ def summary_row(
     controller: str, human: str, fitts_id: int, episodes: list[dict[str, float]], confidence: float
 ) -> dict[str, float | str | int]:
     row: dict[str, float | str | int] = {"controller": controller, "human": human, "id": fitts_id}
-    row.update(summarize(episodes, confidence))
+    row.update(summarize(episodes, confidence, metrics=(*METRICS, "gain_shape")))
     return row
 
 
@@ -194,7 +200,8 @@ def write_outputs(
     write_json(run_dir / "metrics.json", {"rows": rows})
     atomic_write(run_dir / "metrics.csv", lambda p: p.write_text(csv_text(rows)))
     if per_episode:
-        cols = ["controller", "human", "id", "subject", *METRICS, "peak_force", "peak_speed"]
+        cols = ["controller", "human", "id", "subject", *METRICS, "gain_shape", "peak_force",
+                "peak_speed"]  # fmt: skip
         atomic_write(run_dir / "episodes.csv", lambda p: p.write_text(csv_text(per_episode, cols)))
     if eps is not None:
         arrays = {f"trace_{k}": eps.traces[k].astype(np.float32) for k in TRACE_KEYS}

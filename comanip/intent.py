@@ -1,20 +1,130 @@
-"""Human intent: K_HII = P(accelerate) - P(decelerate) from the last ticks of (v, F_h).
+"""Human intent (thesis sections 2.2, 3.2): accelerate, decelerate or no change, and K_HII.
 
-``intent=none`` is the estimator that knows nothing: K_HII = 0, so the schedule holds G_nom.
+* :func:`phase_labels` labels a trial as the thesis does: *accelerate* from the first tick with
+  v above the threshold until F_h reaches its peak, *decelerate* from there until v falls back
+  below the threshold, *no change* elsewhere.
+* :class:`IntentNet` is the MLP of Table 3.1 over the last ``window`` ticks of (v, F_h), with the
+  input normalizer fitted on the training split stored as buffers.
+* :class:`IntentEstimator` wraps it as a TensorDict module: ``intent_window`` ->
+  ``intent_probs`` and ``K_HII = P(accelerate) - P(decelerate)``. ``NoIntent`` gives 0.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
 import torch
+from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
+from torch import nn
+
+from comanip.checkpoints import CheckpointError, check_matches, load_checkpoint
+
+CLASSES = ("accelerate", "decelerate", "no_change")
+ACCELERATE, DECELERATE, NO_CHANGE = 0, 1, 2
+CHANNELS = ("v", "F_h")
+# what a checkpoint's network shape and inputs depend on; a mismatch is an error on load
+SHAPE_KEYS = ("window", "hidden", "leaky_slope")
+
+
+# --------------------------------------------------------------------------- labels
+def phase_labels(
+    v: np.ndarray, F_h: np.ndarray, threshold: float = 0.015, smoothing_ticks: int = 1
+) -> np.ndarray:
+    """Per-tick class (ACCELERATE, DECELERATE, NO_CHANGE) of one trial.
+
+    The force peak is searched between the movement onset and the first time v falls back
+    below the threshold, on F_h smoothed by a centred moving average of ``smoothing_ticks``
+    (a noisy force plateau would otherwise put the peak anywhere on it).
+    """
+    v = np.asarray(v, dtype=np.float64)
+    labels = np.full(v.shape, NO_CHANGE, dtype=np.int64)
+    moving = np.flatnonzero(v > threshold)
+    if moving.size == 0:
+        return labels
+    onset = int(moving[0])
+    below = np.flatnonzero(v[onset:] < threshold)
+    stop = onset + int(below[0]) if below.size else len(v)
+    F = np.asarray(F_h, dtype=np.float64)
+    if smoothing_ticks > 1:
+        F = np.convolve(F, np.ones(smoothing_ticks) / smoothing_ticks, mode="same")
+    peak = onset + int(np.argmax(F[onset:stop]))
+    after = np.flatnonzero(v[peak:] < threshold)
+    end = peak + int(after[0]) if after.size else len(v)
+    labels[onset:peak] = ACCELERATE
+    labels[peak:end] = DECELERATE
+    return labels
+
+
+def windows(v: np.ndarray, F_h: np.ndarray, window: int) -> np.ndarray:
+    """``[T, window, 2]``: for every tick, the last ``window`` ticks of (v, F_h) up to and
+    including it; before the trial the cart was at rest (zeros)."""
+    x = np.stack([v, F_h], axis=1).astype(np.float32)
+    padded = np.concatenate([np.zeros((window - 1, 2), np.float32), x])
+    idx = np.arange(len(v))[:, None] + np.arange(window)[None, :]
+    return padded[idx]
+
+
+# --------------------------------------------------------------------------- the network
+class IntentNet(nn.Module):
+    """MLP over a flattened window, with the input normalizer stored as buffers."""
+
+    def __init__(self, window: int, hidden: list[int], leaky_slope: float = 0.01):
+        super().__init__()
+        layers: list[nn.Module] = []
+        width = window * len(CHANNELS)
+        for h in hidden:
+            layers += [nn.Linear(width, h), nn.LeakyReLU(leaky_slope, inplace=True)]
+            width = h
+        layers.append(nn.Linear(width, len(CLASSES)))
+        self.mlp = nn.Sequential(*layers)
+        self.window = window
+        self.register_buffer("mean", torch.zeros(len(CHANNELS)))
+        self.register_buffer("std", torch.ones(len(CHANNELS)))
+        for m in self.mlp:
+            if isinstance(m, nn.Linear):  # Keras' "random normal" initializer, as in the thesis
+                nn.init.normal_(m.weight, 0.0, 0.05)
+                nn.init.zeros_(m.bias)
+
+    def forward(self, window: torch.Tensor) -> torch.Tensor:
+        """``[..., window, 2]`` -> logits ``[..., 3]``."""
+        z = (window - self.mean) / self.std
+        return self.mlp(z.flatten(-2))
+
+    def weights(self) -> list[torch.Tensor]:
+        return [m.weight for m in self.mlp if isinstance(m, nn.Linear)]
+
+
+class IntentEstimator(TensorDictModuleBase):
+    """``intent_window`` [..., window, 2] -> ``intent_probs`` [..., 3], ``K_HII`` [...]."""
+
+    in_keys = ["intent_window"]
+    out_keys = ["intent_probs", "K_HII"]
+    needs_window = True
+
+    def __init__(self, net: IntentNet):
+        super().__init__()
+        self.net = net.eval()
+        self.window = net.window
+
+    @torch.no_grad()
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        probs = torch.softmax(self.net(td["intent_window"]), dim=-1)
+        td["intent_probs"] = probs
+        td["K_HII"] = probs[..., ACCELERATE] - probs[..., DECELERATE]
+        return td
 
 
 class NoIntent(TensorDictModuleBase):
-    """K_HII = 0 and uniform class probabilities (accelerate, decelerate, no change)."""
+    """K_HII = 0 and uniform class probabilities."""
 
     in_keys = ["v"]
     out_keys = ["K_HII", "intent_probs"]
+    needs_window = False
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         v = td["v"]
@@ -23,7 +133,57 @@ class NoIntent(TensorDictModuleBase):
         return td
 
 
-def make_intent(cfg) -> TensorDictModuleBase:
+# --------------------------------------------------------------------------- checkpoints
+def fit_settings(cfg: DictConfig) -> dict:
+    """Everything about the intent fit that changes the resulting network."""
+    keys = ("window", "threshold", "peak_smoothing", "hidden", "leaky_slope", "l2", "lr", "batch",
+            "epochs", "patience", "fit_seed")  # fmt: skip
+    out = {k: OmegaConf.to_container(cfg.intent, resolve=True)[k] for k in keys}
+    out["split"] = OmegaConf.to_container(cfg.split, resolve=True)
+    return out
+
+
+def cache_path(cfg: DictConfig, data_hash: str) -> Path:
+    text = json.dumps({"data": data_hash, "fit": fit_settings(cfg)}, sort_keys=True)
+    key = hashlib.sha256(text.encode()).hexdigest()[:16]
+    return Path(cfg.paths.cache) / "intent" / f"intent-{key}.pt"
+
+
+def load_intent_net(path: str | Path, cfg: DictConfig | None = None) -> tuple[IntentNet, dict]:
+    state, manifest = load_checkpoint(path, "intent")
+    conf = manifest["config"]
+    if cfg is not None:
+        check_matches("intent", manifest, {"window": int(cfg.intent.window)})
+    net = IntentNet(conf["window"], list(conf["hidden"]), conf["leaky_slope"])
+    try:
+        net.load_state_dict(state)
+    except RuntimeError as err:
+        raise CheckpointError(
+            f"intent checkpoint {path} does not fit its own config: {err}"
+        ) from None
+    return net.eval(), manifest
+
+
+def resolve_intent_checkpoint(cfg: DictConfig, say=print) -> Path:
+    """The checkpoint ``intent.checkpoint`` names; ``auto`` fits one on the store if needed."""
+    if cfg.intent.checkpoint != "auto":
+        return Path(cfg.intent.checkpoint)
+    from comanip.data import resolve_store
+
+    store = resolve_store(cfg, say=say)
+    path = cache_path(cfg, store.data_hash)
+    if not path.exists():
+        from comanip.fit_intent import fit_and_report
+
+        say(f"comanip: no intent estimator for this data yet; fitting it into {path}")
+        fit_and_report(cfg, store, out_dir=None, cache_to=path)
+    return path
+
+
+def make_intent(cfg: DictConfig, say=print) -> TensorDictModuleBase:
     if cfg.intent.kind == "none":
         return NoIntent()
+    if cfg.intent.kind == "ann":
+        net, _ = load_intent_net(resolve_intent_checkpoint(cfg, say=say), cfg)
+        return IntentEstimator(net)
     raise ValueError(f"intent.kind: unknown intent estimator '{cfg.intent.kind}'")

@@ -108,6 +108,43 @@ def episode_metrics(
     }
 
 
+def gain_shape(
+    G: np.ndarray,
+    v: np.ndarray,
+    x: np.ndarray,
+    *,
+    D: float,
+    W: float,
+    G_min: float,
+    G_nom: float,
+    G_max: float,
+    near: float = 0.8,
+    tol: float = 0.02,
+) -> dict[str, bool]:
+    """Does a G_H profile have the thesis' Fig. 2.2 shape? Starts at G_nom, rises above it
+    while the cart accelerates (before the velocity peak), comes close to G_max (within
+    ``1 - near`` of the way from G_nom), and falls below G_nom before the cart is parked (its
+    last entry into the zone)."""
+    G = np.asarray(G, dtype=np.float64)
+    if G.size == 0:
+        return {"starts_nominal": False, "rises_accelerating": False, "near_max": False,
+                "below_nominal_before_parked": False, "all": False}  # fmt: skip
+    peak_v = int(np.argmax(np.abs(v)))
+    entries = zone_entries(x, D, W)
+    parked = int(entries[-1]) if entries.size else len(G)
+    peak_g = int(np.argmax(G))
+    out = {
+        "starts_nominal": bool(abs(G[0] - G_nom) <= tol * (G_max - G_min)),
+        "rises_accelerating": bool(G[: peak_v + 1].max() > G_nom + tol * (G_max - G_min)),
+        "near_max": bool(G.max() >= G_nom + near * (G_max - G_nom)),
+        "below_nominal_before_parked": bool(
+            peak_g < parked and G[peak_g:parked].min(initial=np.inf) < G_nom
+        ),
+    }
+    out["all"] = all(out.values())
+    return out
+
+
 def mean_ci(values: Iterable[float], confidence: float = 0.95) -> tuple[float, float]:
     """Mean and the half-width of its t-interval; NaNs (e.g. never reached) are dropped."""
     a = np.asarray([v for v in values if not math.isnan(v)], dtype=np.float64)

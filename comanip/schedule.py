@@ -40,14 +40,17 @@ class GainSchedule(TensorDictModuleBase):
         self.beta = math.log(r / (1.0 - r))
 
     def gain(self, I: torch.Tensor) -> torch.Tensor:
-        return self.G_min + (self.G_max - self.G_min) * torch.sigmoid(self.alpha * I + self.beta)
+        s = torch.sigmoid(I * self.alpha + self.beta)
+        return s.mul_(self.G_max - self.G_min).add_(self.G_min)
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
-        K = torch.nan_to_num(td["K_HII"], nan=0.0).clamp(-1.0, 1.0)
-        I = (td["I"] + self.c * td["multiplier"] * K * self.dt).clamp(-self.I_lim, self.I_lim)
+        # a bad K_HII (NaN, out of [-1, 1]) must never push the gain: treat NaN as 0, clip
+        K = torch.nan_to_num(td["K_HII"], nan=0.0, posinf=1.0, neginf=-1.0).clamp_(-1.0, 1.0)
+        I = torch.addcmul(td["I"], td["multiplier"], K, value=self.c * self.dt)
+        I = I.clamp_(-self.I_lim, self.I_lim)
         td["I"] = I
         G_fixed = td["G_fixed"]
-        td["G_H"] = torch.where(torch.isnan(G_fixed), self.gain(I), G_fixed)
+        td["G_H"] = torch.where(G_fixed.isnan(), self.gain(I), G_fixed)
         return td
 
 

@@ -24,3 +24,17 @@ def compose_cfg():
 
     yield _compose
     GlobalHydra.instance().clear()
+
+
+@pytest.fixture(scope="session")
+def intent_checkpoint(tmp_path_factory):
+    """An intent checkpoint of the Table 3.1 shape with untrained weights (for wiring tests)."""
+    import comanip
+    from comanip.checkpoints import save_checkpoint
+    from comanip.intent import IntentNet, fit_settings
+
+    cfg = comanip.compose([])
+    path = tmp_path_factory.mktemp("ckpt") / "intent.pt"
+    net = IntentNet(cfg.intent.window, list(cfg.intent.hidden), cfg.intent.leaky_slope)
+    save_checkpoint(path, "intent", net.state_dict(), {"config": fit_settings(cfg)})
+    return path

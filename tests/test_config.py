@@ -33,8 +33,10 @@ def test_required_groups_exist():
 
 
 @pytest.mark.parametrize(("group", "option"), OPTIONS, ids=[f"{g}={o}" for g, o in OPTIONS])
-def test_every_option_composes_and_instantiates(compose_cfg, group, option):
-    cfg = compose_cfg([f"{group}={option}", *REQUIRED.get((group, option), [])])
+def test_every_option_composes_and_instantiates(compose_cfg, intent_checkpoint, group, option):
+    # trained artifacts come from a checkpoint here, not from fitting them in the cache
+    extra = [*REQUIRED.get((group, option), []), f"intent.checkpoint={intent_checkpoint}"]
+    cfg = compose_cfg([f"{group}={option}", *extra])
     obj = validate(cfg)
     assert isinstance(obj, Config)
     env = make_env(cfg, batch_size=2)

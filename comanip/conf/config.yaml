@@ -13,6 +13,7 @@ defaults:
   - logger: csv
   - paths: default
   - source: synthetic
+  - split: trials
   - experiment: null
   - _self_
 
