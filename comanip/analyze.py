@@ -8,17 +8,15 @@ Hydra run dir. Without ``data.store`` it takes the default synthetic store from 
 from __future__ import annotations
 
 import logging
-import sys
 from pathlib import Path
 
 import hydra
-from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from comanip.analysis import analyze_store, summary_markdown
 from comanip.config import validate
-from comanip.data import DataError, resolve_store
-from comanip.utils import atomic_write, seed_everything, write_json
+from comanip.data import resolve_store
+from comanip.utils import atomic_write, run_command, seed_everything, write_json
 
 log = logging.getLogger(__name__)
 
@@ -38,11 +36,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
 
 @hydra.main(config_path="conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    try:
-        run(cfg, Path(HydraConfig.get().runtime.output_dir))
-    except DataError as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
+    run_command(run, cfg)
 
 
 if __name__ == "__main__":

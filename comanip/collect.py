@@ -12,16 +12,14 @@ from __future__ import annotations
 
 import collections
 import logging
-import sys
 from pathlib import Path
 
 import hydra
-from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from comanip.config import validate
-from comanip.data import DataError, TrialStore, build_store, export_csv, store_path
-from comanip.utils import seed_everything, write_json
+from comanip.data import TrialStore, build_store, export_csv, store_path
+from comanip.utils import run_command, seed_everything, write_json
 
 log = logging.getLogger(__name__)
 
@@ -79,11 +77,7 @@ def format_summary(s: dict) -> str:
 
 @hydra.main(config_path="conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    try:
-        run(cfg, Path(HydraConfig.get().runtime.output_dir))
-    except DataError as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
+    run_command(run, cfg)
 
 
 if __name__ == "__main__":

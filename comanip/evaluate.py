@@ -10,14 +10,13 @@ import logging
 from pathlib import Path
 
 import hydra
-from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from comanip.agents import controller_name
 from comanip.config import validate
 from comanip.evaluation import evaluate_config, format_table, write_outputs
 from comanip.loggers import close_logger, log_row, make_logger
-from comanip.utils import seed_everything
+from comanip.utils import run_command, seed_everything
 
 log = logging.getLogger(__name__)
 
@@ -38,7 +37,7 @@ def run(cfg: DictConfig, run_dir: Path) -> list[dict]:
 
 @hydra.main(config_path="conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    run(cfg, Path(HydraConfig.get().runtime.output_dir))
+    run_command(run, cfg)
 
 
 if __name__ == "__main__":

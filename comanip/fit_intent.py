@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import logging
 import shutil
-import sys
 from pathlib import Path
 
 import hydra
@@ -26,7 +25,6 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from hydra.core.hydra_config import HydraConfig  # noqa: E402
 from omegaconf import DictConfig, OmegaConf  # noqa: E402
 from torch import nn  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
@@ -43,7 +41,7 @@ from comanip.intent import (  # noqa: E402
     phase_labels,
     windows,
 )
-from comanip.utils import seed_everything, write_json  # noqa: E402
+from comanip.utils import run_command, seed_everything, write_json  # noqa: E402
 
 log = logging.getLogger(__name__)
 VALIDATION_FRACTION = 0.1  # of the training trials, for early stopping
@@ -308,11 +306,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
 
 @hydra.main(config_path="conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    try:
-        run(cfg, Path(HydraConfig.get().runtime.output_dir))
-    except DataError as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
+    run_command(run, cfg)
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ import json
 import math
 import os
 import random
+import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -53,3 +54,19 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
 def write_json(path: Path, obj: Any) -> Path:
     text = json.dumps(clean_json(obj), indent=2, sort_keys=False) + "\n"
     return atomic_write(path, lambda p: p.write_text(text))
+
+
+def run_command(run: Callable[..., Any], cfg) -> Any:
+    """Body of every ``python -m comanip.<command>``: run into the Hydra run dir; a user error
+    (bad config value, bad data, bad checkpoint) prints one clear line and exits with 2."""
+    from hydra.core.hydra_config import HydraConfig
+
+    from comanip.checkpoints import CheckpointError
+    from comanip.config import ConfigError
+    from comanip.data import DataError
+
+    try:
+        return run(cfg, Path(HydraConfig.get().runtime.output_dir))
+    except (ConfigError, DataError, CheckpointError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)

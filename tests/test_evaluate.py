@@ -82,3 +82,12 @@ def test_subjects_are_spread_over_the_panel():
     cfg = comanip.compose(["eval.episodes=12"])
     eps = run_episodes(cfg, 12, seed=0, batch=5)  # three batches
     assert sorted(eps.info["subject"].tolist()) == sorted(list(range(6)) * 2)
+
+
+def test_bad_value_on_the_command_line_names_the_key(tmp_path):
+    res = evaluate_cli(tmp_path, "id=5")
+    assert res.returncode == 2
+    assert res.stderr.strip().endswith("id: must be one of (4, 6), got 5")
+    assert not (tmp_path / "outputs").exists() or not list(
+        (tmp_path / "outputs").rglob("metrics.json")
+    )
