@@ -139,6 +139,42 @@ class ParametricHumanConfig:
         _check(self.kind == "parametric", "kind", "must be 'parametric' for this schema")
 
 
+@dataclass
+class CVAEHumanConfig:
+    """The learned person (thesis section 2.4): C-VAE with a conv encoder and LSTM decoder."""
+
+    kind: str = "cvae"
+    checkpoint: str = "auto"  # auto: the cache (fitted on demand on the fixed-gain trials)
+    window: int = 40  # ticks of (F_h, v, G_H, d2t) the encoder reads
+    channels: list[int] = field(default_factory=lambda: [8, 16])  # 1-D conv layers, stride 2
+    kernel: int = 5
+    latent: int = 8
+    hidden: int = 32  # LSTM
+    condition_on_id: bool = True  # the decoder also sees the task's ID (besides d2t)
+    kl_weight: float = 0.01  # on normalized force; 1 (Eq. 2.8 read literally) collapses z
+    force_input_noise: float = 0.5  # sd added to the encoder's force channel in training
+    xi_0: float = 1.0  # latent noise far from the target (latent standard units)
+    xi_lambda: float = 0.05  # m: the noise shrinks as exp(-|d2t| / lambda) near the target
+    force_limit: float = 150.0  # N, a physical bound on what the model may output
+    lr: float = 0.001
+    batch: int = 64  # trials per gradient step
+    epochs: int = 300
+    patience: int = 20
+    train_fraction: float = 0.8  # by trial; the rest is the validation set
+    fit_seed: int = 0
+
+    def validate(self) -> None:
+        _check(self.kind == "cvae", "kind", "must be 'cvae' for this schema")
+        _check(self.window >= 8, "window", "must be >= 8")
+        _check(len(self.channels) >= 1 and min(self.channels) >= 1, "channels", "sizes >= 1")
+        _positive(self, "kernel", "latent", "hidden", "lr", "batch", "epochs", "force_limit")
+        _check(self.kl_weight >= 0, "kl_weight", "must be >= 0")
+        _check(self.force_input_noise >= 0, "force_input_noise", "must be >= 0")
+        _check(self.xi_0 >= 0, "xi_0", "must be >= 0")
+        _positive(self, "xi_lambda")
+        _check(0 < self.train_fraction < 1, "train_fraction", "must be in (0, 1)")
+
+
 # --------------------------------------------------------------------------- intent
 @dataclass
 class IntentConfig:
@@ -394,7 +430,7 @@ SCHEMAS: dict[str, dict[str, type]] = {
     "plant": {"plant": PlantConfig},
     "task": {"task": TaskConfig},
     "panel": {"panel": PanelConfig},
-    "human": {"parametric": ParametricHumanConfig},
+    "human": {"parametric": ParametricHumanConfig, "cvae": CVAEHumanConfig},
     "intent": {"intent": IntentConfig},
     "schedule": {"schedule": ScheduleConfig},
     "env": {"env": EnvConfig},

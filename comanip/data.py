@@ -195,10 +195,11 @@ def _swap_into_place(tmp: Path, path: Path) -> None:
 
 # --------------------------------------------------------------------------- config hash
 def config_hash(cfg: DictConfig) -> str:
-    """Hash of everything that decides what a synthetic store holds."""
+    """Hash of everything that decides what a synthetic store holds (the person is always
+    the synthetic panel, whatever ``human`` a later stage uses)."""
     parts = {
         k: OmegaConf.to_container(cfg[k], resolve=True)
-        for k in ("plant", "task", "panel", "human", "source")
+        for k in ("plant", "task", "panel", "source")
     }
     parts["seed"] = int(cfg.seed)
     parts["sim"] = SIM_VERSION
@@ -243,6 +244,20 @@ def protocol(cfg: DictConfig) -> list[dict]:
     return trials
 
 
+def panel_config(cfg: DictConfig) -> DictConfig:
+    """The config the protocol runs under: the synthetic panel with fixed gains (whatever
+    person, agent or intent estimator ``cfg`` has chosen for its own stage)."""
+    from comanip.config import FixedAgentConfig, IntentConfig, ParametricHumanConfig
+
+    out = cfg.copy()
+    OmegaConf.set_struct(out, False)
+    out.agent = OmegaConf.structured(FixedAgentConfig(gain="nom"))
+    out.intent = OmegaConf.structured(IntentConfig(kind="none", window=int(cfg.intent.window)))
+    out.human = OmegaConf.structured(ParametricHumanConfig())
+    OmegaConf.set_struct(out, True)
+    return out
+
+
 def collect_synthetic(cfg: DictConfig, progress: bool = True) -> tuple[list[dict], list[dict]]:
     """Replay the protocol on the panel, all trials in one batch (so the data does not depend
     on a batch size setting)."""
@@ -255,9 +270,8 @@ def collect_synthetic(cfg: DictConfig, progress: bool = True) -> tuple[list[dict
         "fitts_id": torch.tensor([float(t["id"]) for t in trials]),
         "G_fixed": torch.tensor([gains[t["condition"]] for t in trials]),
     }
-    fixed = OmegaConf.merge(cfg, {"agent": {"kind": "fixed", "gain": "nom"}})
     eps = run_episodes(
-        fixed, len(trials), seed=int(cfg.seed), batch=len(trials), reset=reset,
+        panel_config(cfg), len(trials), seed=int(cfg.seed), batch=len(trials), reset=reset,
         progress=progress, desc="collect",
     )  # fmt: skip
     dt = float(cfg.plant.dt)

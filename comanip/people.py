@@ -218,7 +218,12 @@ class ParametricHuman(TensorDictModuleBase):
         return td
 
 
-def make_human(cfg: DictConfig, dt: float) -> ParametricHuman:
+def make_human(cfg: DictConfig, dt: float) -> TensorDictModuleBase:
+    """The person in the loop: ``human=parametric`` (the panel) or ``human=cvae`` (learned)."""
+    if cfg.human.kind == "cvae":
+        from comanip.cvae import make_cvae_human
+
+        return make_cvae_human(cfg)
     if cfg.human.kind != "parametric":
         raise ValueError(f"human.kind: unknown person model '{cfg.human.kind}'")
     return ParametricHuman(

@@ -1,0 +1,281 @@
+"""The data-driven person: a conditional VAE of the human force (thesis sections 2.4, 4.2.2).
+
+    window of the last 40 ticks of (F_h, v, G_H, d2t) --1-D convolutions--> (mu, log var)
+    z = mu + sigma eps (training)  |  z = mu + xi(d2t) eps (simulation)
+    LSTM([z, d2t]) carried tick to tick --linear--> F_h of the next tick
+
+Loss (thesis Eq. 2.8): reconstruction MSE + ``kl_weight`` x KL(q(z|x) || N(0, I)), on
+normalized force. The latent noise of simulation shrinks near the target,
+xi(d2t) = xi_0 (1 - exp(-|d2t| / lambda)), so the cart can still be parked.
+
+``CVAEHuman`` is the env's person model: it keeps the window and the LSTM state per episode
+and steps once a tick (no re-running of the decoder over the window).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase
+from torch import nn
+
+from comanip.checkpoints import CheckpointError, check_matches, load_checkpoint
+
+CHANNELS = ("F_h", "v", "G_H", "d2t")
+SHAPE_KEYS = ("window", "channels", "kernel", "latent", "hidden", "condition_on_id")
+
+
+class Encoder(nn.Module):
+    """``[..., window, 4]`` (normalized) -> (mu, log var), each ``[..., latent]``."""
+
+    def __init__(self, window: int, channels: list[int], kernel: int, latent: int):
+        super().__init__()
+        layers: list[nn.Module] = []
+        width, length = len(CHANNELS), window
+        for c in channels:
+            layers += [nn.Conv1d(width, c, kernel, stride=2), nn.LeakyReLU(0.01)]
+            width, length = c, (length - kernel) // 2 + 1
+        if length < 1:
+            raise ValueError(f"human.window={window} is too short for {len(channels)} convolutions")
+        self.conv = nn.Sequential(*layers)
+        self.head = nn.Linear(width * length, 2 * latent)
+
+    def forward(self, window: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        lead = window.shape[:-2]
+        x = window.reshape(-1, *window.shape[-2:]).transpose(1, 2)  # [B, 4, window]
+        h = self.conv(x).flatten(1)
+        mu, logvar = self.head(h).chunk(2, dim=-1)
+        return mu.reshape(*lead, -1), logvar.clamp(-10, 5).reshape(*lead, -1)
+
+
+class Decoder(nn.Module):
+    """LSTM over [z, condition] -> next-tick force (normalized); whole sequences or one step.
+
+    The condition is d2t (the thesis) and, with ``condition_on_id``, the task's ID, so one
+    model serves both zone widths (the thesis does not say how it told them apart).
+    """
+
+    def __init__(self, latent: int, hidden: int, n_condition: int = 1):
+        super().__init__()
+        self.latent = latent
+        self.lstm = nn.LSTM(latent + n_condition, hidden, batch_first=True)
+        self.out = nn.Linear(hidden, 1)
+
+    def forward(self, z: torch.Tensor, condition: torch.Tensor, state=None):
+        """``z`` [B, T, latent], ``condition`` [B, T, n] -> force [B, T], (h, c)."""
+        y, state = self.lstm(torch.cat((z, condition), -1), state)
+        return self.out(y)[..., 0], state
+
+
+class CVAE(nn.Module):
+    """Encoder + decoder + the normalizer of the four channels (buffers)."""
+
+    def __init__(self, window: int, channels: list[int], kernel: int, latent: int, hidden: int,
+                 condition_on_id: bool = True):  # fmt: skip
+        super().__init__()
+        self.window = window
+        self.condition_on_id = condition_on_id
+        self.encoder = Encoder(window, channels, kernel, latent)
+        self.decoder = Decoder(latent, hidden, 2 if condition_on_id else 1)
+        self.register_buffer("mean", torch.zeros(len(CHANNELS)))
+        self.register_buffer("std", torch.ones(len(CHANNELS)))
+
+    def normalize(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - self.mean) / self.std
+
+    def force(self, y: torch.Tensor) -> torch.Tensor:
+        """Normalized decoder output -> N."""
+        return y * self.std[0] + self.mean[0]
+
+    def condition(self, d2t: torch.Tensor, fitts_id: torch.Tensor) -> torch.Tensor:
+        """Decoder condition ``[..., n]`` from raw d2t and ID (broadcast)."""
+        d = ((d2t - self.mean[3]) / self.std[3])[..., None]
+        if not self.condition_on_id:
+            return d
+        return torch.cat((d, (fitts_id - 5.0).expand_as(d2t)[..., None]), -1)
+
+    def forward(self, windows: torch.Tensor, d2t: torch.Tensor, fitts_id: torch.Tensor,
+                noise: torch.Tensor | None = None):  # fmt: skip
+        """Teacher-forced run over whole sequences.
+
+        ``windows`` [B, T, window, 4] raw, ``d2t`` [B, T] raw, ``fitts_id`` [B, 1] -> (force
+        [B, T] normalized, mu, logvar). ``noise`` draws z = mu + sigma noise; None uses mu.
+        """
+        mu, logvar = self.encoder(self.normalize(windows))
+        z = mu if noise is None else mu + torch.exp(0.5 * logvar) * noise
+        y, _ = self.decoder(z, self.condition(d2t, fitts_id))
+        return y, mu, logvar
+
+
+def kl_divergence(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
+    """KL(N(mu, sigma^2) || N(0, 1)) summed over the latent, per sample."""
+    return 0.5 * (mu * mu + logvar.exp() - 1.0 - logvar).sum(-1)
+
+
+def xi(d2t: torch.Tensor, xi_0: float, lam: float) -> torch.Tensor:
+    """Latent noise scale of simulation: largest far from the target, 0 at it."""
+    return xi_0 * (1.0 - torch.exp(-d2t.abs() / lam))
+
+
+# --------------------------------------------------------------------------- in the env
+class _Normalized(nn.Module):
+    def __init__(self, model: CVAE):
+        super().__init__()
+        self.model = model
+
+    def forward(self, window: torch.Tensor):
+        return self.model.encoder(self.model.normalize(window))
+
+
+def encoder_module(model: CVAE) -> TensorDictModule:
+    """The encoder as a TensorDict module: raw ``cvae_window`` -> ``mu``, ``logvar``."""
+    return TensorDictModule(_Normalized(model), in_keys=["cvae_window"], out_keys=["mu", "logvar"])
+
+
+class _Sequence(nn.Module):
+    def __init__(self, model: CVAE):
+        super().__init__()
+        self.model = model
+
+    def forward(self, z: torch.Tensor, condition: torch.Tensor) -> torch.Tensor:
+        return self.model.decoder(z, condition)[0]
+
+
+def decoder_module(model: CVAE) -> TensorDictModule:
+    """The decoder as a TensorDict module over whole sequences (from a zero LSTM state):
+    ``z`` and the normalized ``condition`` -> normalized ``F_h_next``."""
+    return TensorDictModule(_Sequence(model), in_keys=["z", "condition"], out_keys=["F_h_next"])
+
+
+class CVAEHuman(TensorDictModuleBase):
+    """The learned person for a whole batch, one tick per call (LSTM state carried).
+
+    Reads ``x``, ``v``, ``G_H`` (the cart and gain after the last tick) and the state under
+    ``"human"``; writes ``F_h`` for this tick. Same interface as the parametric panel.
+    """
+
+    in_keys = ["x", "v", "G_H", "F_h", "human"]
+    out_keys = ["F_h", "human"]
+
+    def __init__(self, model: CVAE, D: float, xi_0: float, xi_lambda: float, force_limit: float):
+        super().__init__()
+        self.model = model.eval()
+        self.D = D
+        self.xi_0, self.xi_lambda = xi_0, xi_lambda
+        self.force_limit = force_limit
+        self.hidden = model.decoder.lstm.hidden_size
+        self.panel = _OneSubject()
+
+    def initial_state(self, batch: int) -> TensorDict:
+        return TensorDict(
+            {
+                "window": torch.zeros(batch, self.model.window, len(CHANNELS)),
+                "h": torch.zeros(batch, self.hidden),
+                "c": torch.zeros(batch, self.hidden),
+                "G_prev": torch.ones(batch),  # the gain of the last tick (the window's latest)
+                "id": torch.full((batch,), 6.0),
+            },
+            batch_size=[batch],
+        )
+
+    def reset(self, state, mask, subject, fitts_id, G_H0, gen) -> None:
+        if not bool(mask.any()):
+            return
+        rest = torch.zeros(int(mask.sum()), self.model.window, len(CHANNELS))
+        rest[..., 2] = G_H0[:, None]  # the cart at rest at the start, this trial's gain
+        rest[..., 3] = self.D
+        state["window"][mask] = rest
+        state["h"][mask] = 0.0
+        state["c"][mask] = 0.0
+        state["G_prev"][mask] = G_H0
+        state["id"][mask] = fitts_id.float()
+
+    @torch.no_grad()
+    def forward(self, td: TensorDictBase, gen: torch.Generator | None = None) -> TensorDictBase:
+        s = td["human"]
+        d2t = self.D - td["x"]
+        # the window's newest row is the last completed tick: its force, velocity, gain, d2t
+        latest = torch.stack((td["F_h"], td["v"], s["G_prev"], d2t), -1)[:, None]
+        s["G_prev"] = td["G_H"].clone()
+        window = torch.cat((s["window"][:, 1:], latest), 1)
+        s["window"] = window
+        m = self.model
+        mu, _ = m.encoder(m.normalize(window))
+        noise = torch.randn(mu.shape, generator=gen)
+        z = mu + xi(d2t, self.xi_0, self.xi_lambda)[:, None] * noise
+        cond = m.condition(d2t, s["id"])
+        state = (s["h"][None], s["c"][None])
+        y, (h, c) = m.decoder(z[:, None], cond[:, None], state)
+        s["h"], s["c"] = h[0], c[0]
+        td["F_h"] = m.force(y[:, 0]).clamp(-self.force_limit, self.force_limit)
+        return td
+
+
+class _OneSubject:
+    """The learned person is one (stochastic) person: subject ids are accepted and ignored."""
+
+    n_subjects = 10**6
+
+
+# --------------------------------------------------------------------------- checkpoints
+def fit_settings(cfg: DictConfig) -> dict:
+    h = OmegaConf.to_container(cfg.human, resolve=True)
+    keys = ("window", "channels", "kernel", "latent", "hidden", "condition_on_id", "kl_weight",
+            "force_input_noise", "lr", "batch", "epochs", "patience", "fit_seed",
+            "train_fraction")  # fmt: skip
+    return {k: h[k] for k in keys}
+
+
+def cache_path(cfg: DictConfig, data_hash: str) -> Path:
+    text = json.dumps({"data": data_hash, "fit": fit_settings(cfg)}, sort_keys=True)
+    key = hashlib.sha256(text.encode()).hexdigest()[:16]
+    return Path(cfg.paths.cache) / "human" / f"cvae-{key}.pt"
+
+
+def build(conf: dict) -> CVAE:
+    return CVAE(conf["window"], list(conf["channels"]), conf["kernel"], conf["latent"],
+                conf["hidden"], bool(conf.get("condition_on_id", True)))  # fmt: skip
+
+
+def load_cvae(path: str | Path, cfg: DictConfig | None = None) -> tuple[CVAE, dict]:
+    state, manifest = load_checkpoint(path, "human")
+    conf = manifest["config"]
+    if cfg is not None:
+        check_matches("human", manifest, {k: _plain(cfg.human[k]) for k in SHAPE_KEYS})
+    model = build(conf)
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as err:
+        raise CheckpointError(f"human checkpoint {path} does not fit its config: {err}") from None
+    return model.eval(), manifest
+
+
+def _plain(value):
+    return OmegaConf.to_container(value) if OmegaConf.is_config(value) else value
+
+
+def resolve_human_checkpoint(cfg: DictConfig, say=print) -> Path:
+    if cfg.human.checkpoint != "auto":
+        return Path(cfg.human.checkpoint)
+    from comanip.data import resolve_store
+
+    store = resolve_store(cfg, say=say)
+    path = cache_path(cfg, store.data_hash)
+    if not path.exists():
+        from comanip.fit_human import fit_model
+
+        say(f"comanip: no C-VAE person for this data yet; fitting it into {path}")
+        fit_model(cfg, store, cache_to=path)
+    return path
+
+
+def make_cvae_human(cfg: DictConfig, say=print) -> CVAEHuman:
+    model, _ = load_cvae(resolve_human_checkpoint(cfg, say=say), cfg)
+    h = cfg.human
+    return CVAEHuman(model, float(cfg.task.D), float(h.xi_0), float(h.xi_lambda),
+                     float(h.force_limit))  # fmt: skip

@@ -1,0 +1,389 @@
+"""Fit the C-VAE person and report its fidelity: ``python -m comanip.fit_human``.
+
+Trains on the fixed-gain trials of the store (default: the synthetic store in the cache) with
+a trial-level train/validation split, early stopping on the validation loss, and writes into
+the run dir ``human.pt`` (also cached, where ``human.checkpoint=auto`` finds it),
+``human_metrics.json`` (validation reconstruction error and KL), and the fidelity report:
+closed-loop simulations with the learned person under the three fixed gains at ID 4 and 6
+side by side with the stored trials (``fidelity.json``, ``fig_fidelity_profiles.png``,
+``fig_fidelity_metrics.png``), their diversity across seeds, and the same comparison against
+a panel of other people (``fidelity.heldout_panel_seed``) the model never saw.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+from pathlib import Path
+
+import hydra
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from omegaconf import DictConfig, OmegaConf  # noqa: E402
+from tqdm.auto import tqdm  # noqa: E402
+
+from comanip.analysis import COLORS, PROFILE_POINTS, normalized_profile, trial_metrics  # noqa: E402
+from comanip.checkpoints import save_checkpoint  # noqa: E402
+from comanip.config import validate  # noqa: E402
+from comanip.cvae import CHANNELS, build, cache_path, fit_settings, kl_divergence  # noqa: E402
+from comanip.data import TrialStore, resolve_store  # noqa: E402
+from comanip.evaluation import measure, run_episodes  # noqa: E402
+from comanip.task import zone_width  # noqa: E402
+from comanip.utils import run_command, seed_everything, write_json  # noqa: E402
+
+log = logging.getLogger(__name__)
+FIXED = ("min", "nom", "max")
+COMPARED = ("F_ave", "movement_time", "effort")  # within 20 % of the data
+ALSO = ("v_ave", "jerk", "success")
+
+
+# --------------------------------------------------------------------------- data
+def trial_channels(store: TrialStore, i: int) -> torch.Tensor:
+    a = store.trial(i)
+    D = float(store.manifest["D"])
+    x = np.stack([a["F_h"], a["v"], a["G_H"], D - a["x"]], 1)
+    return torch.from_numpy(x.astype(np.float32))
+
+
+def batch_tensors(seqs: list[torch.Tensor], window: int):
+    """Padded windows [B, T, window, 4], d2t [B, T], next-tick force [B, T], mask [B, T].
+
+    Before a trial the cart is at rest: force and velocity 0, the trial's first gain and d2t.
+    """
+    T = max(len(s) for s in seqs) - 1
+    B = len(seqs)
+    padded = torch.zeros(B, T + window, len(CHANNELS))
+    target = torch.zeros(B, T)
+    mask = torch.zeros(B, T, dtype=torch.bool)
+    for b, s in enumerate(seqs):
+        n = len(s) - 1
+        padded[b, : window - 1, 2:] = s[0, 2:]
+        padded[b, window - 1 : window - 1 + n + 1] = s
+        target[b, :n] = s[1:, 0]
+        mask[b, :n] = True
+    windows = padded.unfold(1, window, 1)[:, :T].transpose(2, 3)  # [B, T, window, 4]
+    return windows, windows[:, :, -1, 3], target, mask
+
+
+def split(idx: list[int], fraction: float, seed: int) -> tuple[list[int], list[int]]:
+    perm = torch.randperm(len(idx), generator=torch.Generator().manual_seed(seed))
+    order = [idx[i] for i in perm]
+    cut = int(round(fraction * len(order)))
+    return sorted(order[:cut]), sorted(order[cut:])
+
+
+# --------------------------------------------------------------------------- training
+def losses(model, seqs, ids, window, force_noise=0.0, gen=None):
+    """(reconstruction MSE, KL) over a batch of trials; ``gen`` given: training (z sampled,
+    noise on the encoder's force channel against exposure bias)."""
+    windows, d2t, target, mask = batch_tensors(seqs, window)
+    fitts_id = torch.tensor(ids, dtype=torch.float32)[:, None]
+    noise = None
+    if gen is not None:
+        noise = torch.randn(*windows.shape[:2], model.decoder.latent, generator=gen)
+        if force_noise > 0:
+            jitter = torch.randn(windows.shape[:-1], generator=gen) * force_noise * model.std[0]
+            windows = windows.clone()
+            windows[..., 0] += jitter
+    y, mu, logvar = model(windows, d2t, fitts_id, noise)
+    t = (target - model.mean[0]) / model.std[0]
+    m = mask.float()
+    recon = ((y - t) ** 2 * m).sum() / m.sum()
+    kl = (kl_divergence(mu, logvar) * m).sum() / m.sum()
+    return recon, kl
+
+
+def fit_model(
+    cfg: DictConfig, store: TrialStore, cache_to: Path | None = None, progress: bool = True
+) -> tuple[object, dict]:
+    """Train on the fixed-gain trials; returns (model, metrics), writes the checkpoint."""
+    h = cfg.human
+    fixed = [i for i, t in enumerate(store.trials) if t["condition"] in FIXED]
+    if len(fixed) < 4:
+        raise ValueError("human: the store needs fixed-gain trials (min/nom/max) to fit the C-VAE")
+    train_idx, val_idx = split(fixed, float(h.train_fraction), int(h.fit_seed))
+    torch.manual_seed(int(h.fit_seed))
+    model = build(fit_settings(cfg))
+    seqs = {i: trial_channels(store, i) for i in fixed}
+    ids = {i: float(store.trials[i]["id"]) for i in fixed}
+    stacked = torch.cat([seqs[i] for i in train_idx])
+    model.mean.copy_(stacked.mean(0))
+    model.std.copy_(stacked.std(0).clamp_min(1e-6))
+    opt = torch.optim.Adam(model.parameters(), lr=float(h.lr))
+    gen = torch.Generator().manual_seed(int(h.fit_seed))
+    window, klw = int(h.window), float(h.kl_weight)
+    best, best_state, since, history = float("inf"), None, 0, []
+    quiet = None if progress else True
+    bar = tqdm(range(int(h.epochs)), desc="fit human", disable=quiet, leave=False)
+    # batches of trials of similar length (little padding), in a new random order each epoch
+    by_length = sorted(train_idx, key=lambda i: len(seqs[i]))
+    batches = [by_length[k : k + int(h.batch)] for k in range(0, len(by_length), int(h.batch))]
+    for epoch in bar:
+        model.train()
+        for b in torch.randperm(len(batches), generator=gen).tolist():
+            recon, kl = losses(model, [seqs[i] for i in batches[b]], [ids[i] for i in batches[b]],
+                               window, float(h.force_input_noise), gen)  # fmt: skip
+            loss = recon + klw * kl
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+            opt.step()
+        model.eval()
+        with torch.no_grad():
+            v_recon, v_kl = losses(model, [seqs[i] for i in val_idx], [ids[i] for i in val_idx],
+                                   window)  # fmt: skip
+        val = float(v_recon + klw * v_kl)
+        history.append({"epoch": epoch, "val_recon": float(v_recon), "val_kl": float(v_kl)})
+        bar.set_postfix(recon=f"{float(v_recon):.4f}", kl=f"{float(v_kl):.3f}")
+        if val < best - 1e-5:
+            best, since = val, 0
+            best_state = {k: v.clone() for k, v in model.state_dict().items()}
+        else:
+            since += 1
+            if h.patience and since >= int(h.patience):
+                break
+    bar.close()
+    model.load_state_dict(best_state)
+    model.eval()
+    with torch.no_grad():
+        v_recon, v_kl = losses(model, [seqs[i] for i in val_idx], [ids[i] for i in val_idx], window)
+    metrics = {
+        "val_recon_mse_normalized": float(v_recon),
+        "val_recon_rmse_N": float(torch.sqrt(v_recon) * model.std[0]),
+        "val_kl": float(v_kl),
+        "epochs_run": len(history),
+        "train_trials": len(train_idx),
+        "validation_trials": len(val_idx),
+        "data_hash": store.data_hash,
+        "history": history,
+    }
+    manifest = {
+        "config": fit_settings(cfg), "data_hash": store.data_hash, "store": str(store.path),
+        "normalizer": {"channels": list(CHANNELS), "mean": model.mean.tolist(),
+                       "std": model.std.tolist()},
+        "val_recon_rmse_N": metrics["val_recon_rmse_N"],
+    }  # fmt: skip
+    if cache_to is not None:
+        save_checkpoint(cache_to, "human", model.state_dict(), manifest)
+    metrics["manifest"] = manifest
+    return model, metrics
+
+
+# --------------------------------------------------------------------------- fidelity
+def simulate(cfg: DictConfig, checkpoint: Path, gain: str, fitts_id: int, episodes: int,
+             seed: int):  # fmt: skip
+    from comanip import compose
+
+    overrides = ["human=cvae", f"human.checkpoint={checkpoint}", f"agent=fixed_{gain}"]
+    sim_cfg = compose([*overrides, f"id={fitts_id}", *_carry(cfg)])
+    eps = run_episodes(sim_cfg, episodes, seed=seed, progress=False)
+    return eps, measure(sim_cfg, eps)
+
+
+def _carry(cfg: DictConfig) -> list[str]:
+    """Overrides that keep the simulation on the same task and plant as ``cfg``."""
+    out = []
+    for group in ("plant", "task"):
+        for k, v in OmegaConf.to_container(cfg[group], resolve=True).items():
+            out.append(f"{group}.{k}={v}")
+    for k in ("xi_0", "xi_lambda", "force_limit"):
+        out.append(f"human.{k}={cfg.human[k]}")
+    return out
+
+
+def data_cells(cfg: DictConfig, store: TrialStore) -> dict[tuple[str, int], list[dict]]:
+    per = trial_metrics(store, cfg)
+    cells: dict[tuple[str, int], list[dict]] = {}
+    for t in per:
+        if t["condition"] in FIXED:
+            cells.setdefault((t["condition"], t["id"]), []).append(t)
+    return cells
+
+
+def _mean(rows: list[dict], key: str) -> float:
+    vals = np.array([r[key] for r in rows], dtype=float)
+    vals = vals[~np.isnan(vals)]
+    return float(vals.mean()) if vals.size else float("nan")
+
+
+def compare(sim: dict, data: dict) -> dict:
+    """Side by side per (condition, id): means, relative errors, within-20 % and orderings."""
+    rows = []
+    for (gain, fid), d in sorted(data.items(), key=lambda kv: (kv[0][1], FIXED.index(kv[0][0]))):
+        s = sim[(gain, fid)]
+        row = {"condition": gain, "id": fid, "sim_episodes": len(s), "data_trials": len(d)}
+        for k in (*COMPARED, *ALSO):
+            row[f"{k}_sim"], row[f"{k}_data"] = _mean(s, k), _mean(d, k)
+            if k in COMPARED:
+                rel = (row[f"{k}_sim"] - row[f"{k}_data"]) / row[f"{k}_data"]
+                row[f"{k}_rel_error"] = rel
+                row[f"{k}_within_20pct"] = bool(abs(rel) <= 0.2)
+        rows.append(row)
+    orderings = {}
+    for fid in sorted({r["id"] for r in rows}):
+        by = {r["condition"]: r for r in rows if r["id"] == fid}
+        for k, falls in (("effort", True), ("jerk", False)):
+            orderings[f"{k}_{'falls' if falls else 'rises'}_id{fid}"] = {
+                side: _monotone([by[g][f"{k}_{side}"] for g in FIXED if g in by], falls)
+                for side in ("sim", "data")
+            }
+    return {"cells": rows, "orderings": orderings}
+
+
+def _monotone(values: list[float], falling: bool) -> bool:
+    pairs = list(zip(values, values[1:], strict=False))
+    return bool(all(a > b for a, b in pairs) if falling else all(a < b for a, b in pairs))
+
+
+def fidelity_report(cfg: DictConfig, checkpoint: Path, store: TrialStore, out_dir: Path,
+                    episodes: int = 60, progress: bool = True) -> dict:  # fmt: skip
+    cells = data_cells(cfg, store)
+    sims, profiles = {}, {}
+    for gain, fid in tqdm(sorted(cells), desc="fidelity", disable=None if progress else True,
+                          leave=False):  # fmt: skip
+        eps, per = simulate(cfg, checkpoint, gain, fid, episodes, int(cfg.seed))
+        sims[(gain, fid)] = per
+        D = float(cfg.task.D)
+        W = zone_width(D, fid)
+        profiles[(gain, fid)] = [
+            normalized_profile({k: eps.trace(i, k) for k in ("x", "v", "F_h")}, D, W)
+            for i in range(eps.count)
+        ]
+    result = compare(sims, cells)
+    result["diversity"] = diversity(cfg, checkpoint, store, episodes)
+    _fig_profiles(profiles, store, out_dir / "fig_fidelity_profiles.png")
+    _fig_metrics(result["cells"], out_dir / "fig_fidelity_metrics.png")
+    return result
+
+
+def diversity(cfg: DictConfig, checkpoint: Path, store: TrialStore, episodes: int) -> dict:
+    """Spread of F_ave and movement time under identical conditions (nominal gain, ID 6):
+    across simulated episodes (each its own noise draw) and across one subject's trials."""
+    _, per = simulate(cfg, checkpoint, "nom", 6, episodes, int(cfg.seed) + 1)
+    data = data_cells(cfg, store).get(("nom", 6), [])
+    subjects = sorted({t["subject"] for t in data})
+
+    def sd(rows, k):
+        vals = np.array([r[k] for r in rows], dtype=float)
+        vals = vals[~np.isnan(vals)]
+        return float(vals.std(ddof=1)) if vals.size > 1 else float("nan")
+
+    out = {"condition": "nom", "id": 6}
+    for k in ("F_ave", "movement_time"):
+        out[f"{k}_sd_sim"] = sd(per, k)
+        out[f"{k}_sd_data_within_subject"] = float(np.nanmean(
+            [sd([t for t in data if t["subject"] == s], k) for s in subjects]))  # fmt: skip
+    return out
+
+
+def _fig_profiles(profiles, store: TrialStore, path: Path) -> None:
+    """Fig. 4.7a beside Fig. 4.1: force and velocity, learned person vs stored trials."""
+    D = float(store.manifest["D"])
+    data: dict = {}
+    for i, row in enumerate(store.trials):
+        if row["condition"] in FIXED:
+            p = normalized_profile(store.trial(i), D, zone_width(D, row["id"]))
+            data.setdefault((row["condition"], row["id"]), []).append(p)
+    ids = sorted({k[1] for k in profiles})
+    s = np.linspace(0, 1, PROFILE_POINTS)
+    fig, axes = plt.subplots(len(ids), 4, figsize=(16, 3.3 * len(ids)), squeeze=False)
+    for r, fid in enumerate(ids):
+        panels = (("data", "F_h"), ("sim", "F_h"), ("data", "v"), ("sim", "v"))
+        for c, (src, key) in enumerate(panels):
+            ax = axes[r, c]
+            for gain in FIXED:
+                group = (data if src == "data" else profiles).get((gain, fid), [])
+                if not group:
+                    continue
+                arr = np.array([p[key] for p in group])
+                mu, sd = arr.mean(0), arr.std(0)
+                ax.plot(s, mu, color=COLORS[gain], label=f"G_{gain}")
+                ax.fill_between(s, mu - sd, mu + sd, color=COLORS[gain], alpha=0.2)
+            who = "stored trials" if src == "data" else "C-VAE person"
+            ax.set_title(f"ID {fid}: {key} ({who})")
+            ax.set_xlabel("normalized time")
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _fig_metrics(rows: list[dict], path: Path) -> None:
+    keys = (*COMPARED, "v_ave", "jerk", "success")
+    fig, axes = plt.subplots(1, len(keys), figsize=(3.2 * len(keys), 3.4))
+    labels = [f"{r['condition']}\nID{r['id']}" for r in rows]
+    x = np.arange(len(rows))
+    for ax, k in zip(axes, keys, strict=True):
+        ax.bar(x - 0.2, [r[f"{k}_data"] for r in rows], 0.4, label="stored trials", color="0.6")
+        ax.bar(x + 0.2, [r[f"{k}_sim"] for r in rows], 0.4, label="C-VAE person", color="tab:blue")
+        ax.set_xticks(x, labels, fontsize=7)
+        ax.set_title(k)
+        ax.grid(alpha=0.3, axis="y")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+# --------------------------------------------------------------------------- the command
+def run(cfg: DictConfig, run_dir: Path) -> dict:
+    validate(cfg)
+    seed_everything(int(cfg.seed))
+    run_dir = Path(run_dir)
+    if cfg.human.kind != "cvae":
+        cfg = _with_cvae(cfg)
+    store = resolve_store(cfg, say=log.info)
+    cached = cache_path(cfg, store.data_hash)
+    model, metrics = fit_model(cfg, store, cache_to=cached)
+    shutil.copyfile(cached, run_dir / "human.pt")
+    public = {k: v for k, v in metrics.items() if k != "manifest"}
+    write_json(run_dir / "human_metrics.json", public)
+    print(
+        f"C-VAE person: validation force RMSE {metrics['val_recon_rmse_N']:.2f} N, "
+        f"KL {metrics['val_kl']:.3f} ({metrics['epochs_run']} epochs)"
+    )
+    report = {"human_metrics": {k: v for k, v in public.items() if k != "history"}}
+    report["fidelity"] = fidelity_report(cfg, cached, store, run_dir)
+    held = int(cfg.panel.seed) + 100
+    held_cfg = OmegaConf.merge(cfg, {"panel": {"seed": held}, "data": {"store": "auto"}})
+    report["heldout_people"] = {"panel_seed": held, **fidelity_report(
+        held_cfg, cached, resolve_store(held_cfg, say=log.info), run_dir / "heldout")}  # fmt: skip
+    write_json(run_dir / "fidelity.json", report)
+    for name, part in (("training panel", report["fidelity"]),
+                       (f"held-out panel {held}", report["heldout_people"])):  # fmt: skip
+        print(f"fidelity against the {name}:")
+        for r in part["cells"]:
+            print(
+                "  "
+                + f"G_{r['condition']} ID {r['id']}: "
+                + ", ".join(
+                    f"{k} {r[f'{k}_sim']:.3g} vs {r[f'{k}_data']:.3g}"
+                    for k in (*COMPARED, "success")
+                )
+            )
+    return report
+
+
+def _with_cvae(cfg: DictConfig) -> DictConfig:
+    """``python -m comanip.fit_human`` without ``human=cvae``: the C-VAE's defaults."""
+    from comanip.config import CVAEHumanConfig
+
+    out = cfg.copy()
+    OmegaConf.set_struct(out, False)
+    out.human = OmegaConf.structured(CVAEHumanConfig())
+    OmegaConf.set_struct(out, True)
+    return out
+
+
+@hydra.main(config_path="conf", config_name="config", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    run_command(run, cfg)
+
+
+if __name__ == "__main__":
+    main()

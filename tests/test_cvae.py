@@ -1,0 +1,115 @@
+"""The C-VAE person: modules, loss pieces, stepping equals sequence runs, in the env."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+import comanip
+from comanip.checkpoints import CheckpointError, save_checkpoint
+from comanip.cvae import (
+    CVAE,
+    CVAEHuman,
+    decoder_module,
+    encoder_module,
+    fit_settings,
+    kl_divergence,
+    load_cvae,
+    xi,
+)
+from comanip.fit_human import batch_tensors
+
+
+def model(seed: int = 0) -> CVAE:
+    torch.manual_seed(seed)
+    m = CVAE(40, [8, 16], 5, 8, 32, condition_on_id=True)
+    m.mean.copy_(torch.tensor([10.0, 0.1, 1.0, 0.2]))
+    m.std.copy_(torch.tensor([15.0, 0.1, 0.8, 0.15]))
+    return m.eval()
+
+
+def trial(T: int = 300, seed: int = 1) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    t = torch.arange(T) * 0.008
+    F = 20 * torch.sin(t) + torch.randn(T, generator=g)
+    v = 0.2 * torch.sin(t / 2) ** 2
+    G = 1.0 + 0.5 * torch.sin(t)
+    d2t = 0.4 - torch.cumsum(v, 0) * 0.008
+    d2t[0] = 0.4  # the cart starts at rest at x = 0
+    return torch.stack([F, v, G, d2t], 1)
+
+
+def test_module_family_shapes():
+    m = model()
+    td = TensorDict({"cvae_window": torch.randn(5, 7, 40, 4)}, [5, 7])
+    encoder_module(m)(td)
+    assert td["mu"].shape == (5, 7, 8) and td["logvar"].shape == (5, 7, 8)
+    td["z"] = td["mu"]
+    td["condition"] = torch.randn(5, 7, 2)
+    decoder_module(m)(td)
+    assert td["F_h_next"].shape == (5, 7)
+
+
+def test_kl_and_xi_law():
+    mu, logvar = torch.zeros(3, 8), torch.zeros(3, 8)
+    assert torch.allclose(kl_divergence(mu, logvar), torch.zeros(3))
+    assert kl_divergence(torch.ones(1, 8), torch.zeros(1, 8)).item() == pytest.approx(4.0)
+    d = torch.tensor([0.0, 0.05, 1.0])
+    scale = xi(d, 1.0, 0.05)
+    assert scale[0] == 0 and scale[1].item() == pytest.approx(
+        1 - torch.exp(torch.tensor(-1.0)).item()
+    )
+    assert scale[2].item() == pytest.approx(1.0, abs=1e-6)
+
+
+def test_stepping_tick_by_tick_equals_the_whole_sequence():
+    m = model()
+    seq = trial()
+    windows, d2t, _, _ = batch_tensors([seq], 40)
+    with torch.no_grad():
+        y, _, _ = m(windows, d2t, torch.tensor([[6.0]]))
+    whole = m.force(y[0])
+    person = CVAEHuman(m, D=0.4, xi_0=0.0, xi_lambda=0.05, force_limit=1e9)
+    state = person.initial_state(1)
+    person.reset(state, torch.tensor([True]), torch.tensor([0]), torch.tensor([6.0]),
+                 seq[0:1, 2], torch.Generator())  # fmt: skip
+    stepped = []
+    for k in range(len(seq) - 1):
+        td = TensorDict(
+            {"F_h": seq[k : k + 1, 0], "v": seq[k : k + 1, 1], "x": 0.4 - seq[k : k + 1, 3],
+             "G_H": seq[k + 1 : k + 2, 2], "human": state},
+            [1],
+        )  # fmt: skip
+        person(td)
+        stepped.append(td["F_h"][0])
+    assert torch.allclose(torch.stack(stepped), whole, atol=1e-5, rtol=1e-5)
+
+
+def test_checkpoint_shape_mismatch_names_the_key(tmp_path):
+    cfg = comanip.compose(["human=cvae"])
+    m = model()
+    save_checkpoint(tmp_path / "h.pt", "human", m.state_dict(), {"config": fit_settings(cfg)})
+    load_cvae(tmp_path / "h.pt", cfg)  # fits
+    with pytest.raises(CheckpointError, match="hidden"):
+        load_cvae(tmp_path / "h.pt", comanip.compose(["human=cvae", "human.hidden=64"]))
+    with pytest.raises(CheckpointError, match="not a 'intent' checkpoint"):
+        from comanip.intent import load_intent_net
+
+        load_intent_net(tmp_path / "h.pt")
+
+
+def test_cvae_person_plugs_into_the_env(tmp_path):
+    cfg = comanip.compose(["human=cvae"])
+    save_checkpoint(tmp_path / "h.pt", "human", model().state_dict(), {"config": fit_settings(cfg)})
+    for agent in ("fixed_max", "ann"):
+        extra = [] if agent != "ann" else ["intent=none"]
+        c = comanip.compose(["human=cvae", f"human.checkpoint={tmp_path / 'h.pt'}",
+                             f"agent={agent}", *extra])  # fmt: skip
+        env = comanip.make_env(c, batch_size=3, record=True)
+        td = env.reset()
+        for _ in range(5):
+            td = env.step(td.set("action", torch.full((3,), 2)))["next"]
+        F = env.trace_arrays()["F_h"][:, :200]
+        assert torch.isfinite(F).all() and F.abs().max() > 0
+        assert not torch.equal(F[0], F[1])  # latent noise: different profiles
