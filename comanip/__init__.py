@@ -27,11 +27,15 @@ def compose(overrides: list[str] | None = None, *, check: bool = True) -> DictCo
     """
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
 
     from comanip.config import validate
 
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3", job_name="comanip"):
+    if GlobalHydra.instance().is_initialized():  # inside one of our commands: same configs
         cfg = hydra_compose(config_name="config", overrides=list(overrides or []))
+    else:
+        with initialize_config_dir(str(CONF_DIR), version_base="1.3", job_name="comanip"):
+            cfg = hydra_compose(config_name="config", overrides=list(overrides or []))
     if check:
         validate(cfg)
     return cfg

@@ -153,12 +153,19 @@ class CVAEHumanConfig:
     condition_on_id: bool = True  # the decoder also sees the task's ID (besides d2t)
     kl_weight: float = 0.01  # on normalized force; 1 (Eq. 2.8 read literally) collapses z
     force_input_noise: float = 0.5  # sd added to the encoder's force channel in training
+    slow_weight: float = 1.0  # loss weight of ticks with |v| < 0.03 m/s (parking) vs moving
+    # closed-loop fine-tuning after teacher forcing: the person drives the plant itself
+    rollout_epochs: int = 10
+    rollout_batch: int = 64
+    rollout_lr: float = 0.0005
+    rollout_hold: float = 1.0  # s after a trial's end the cart must stay where it parked
+    rollout_force_weight: float = 0.1  # force error vs position error in the rollout loss
     xi_0: float = 1.0  # latent noise far from the target (latent standard units)
     xi_lambda: float = 0.05  # m: the noise shrinks as exp(-|d2t| / lambda) near the target
     force_limit: float = 150.0  # N, a physical bound on what the model may output
     lr: float = 0.001
     batch: int = 64  # trials per gradient step
-    epochs: int = 300
+    epochs: int = 25
     patience: int = 20
     train_fraction: float = 0.8  # by trial; the rest is the validation set
     fit_seed: int = 0
@@ -170,6 +177,8 @@ class CVAEHumanConfig:
         _positive(self, "kernel", "latent", "hidden", "lr", "batch", "epochs", "force_limit")
         _check(self.kl_weight >= 0, "kl_weight", "must be >= 0")
         _check(self.force_input_noise >= 0, "force_input_noise", "must be >= 0")
+        _check(self.rollout_epochs >= 0, "rollout_epochs", "must be >= 0")
+        _positive(self, "rollout_batch", "rollout_lr")
         _check(self.xi_0 >= 0, "xi_0", "must be >= 0")
         _positive(self, "xi_lambda")
         _check(0 < self.train_fraction < 1, "train_fraction", "must be in (0, 1)")
@@ -254,6 +263,32 @@ class EnvConfig:
         _check(len(self.multipliers) >= 1, "multipliers", "needs at least one multiplier")
         _check(1.0 in self.multipliers, "multipliers", "must contain 1.0 (the ANN-only action)")
         _positive(self, "jerk_cutoff")
+
+
+@dataclass
+class ParetoConfig:
+    """The Pareto analysis that fits the reward scalers and chooses w."""
+
+    w_step: float = 0.05  # grid of w in [0, 1]
+    group_by: list[str] = field(default_factory=lambda: ["subject", "id"])  # one winner each
+    n_quantiles: int = 101  # of the jerk quantile transform
+
+    def validate(self) -> None:
+        _check(0 < self.w_step <= 0.5, "w_step", "must be in (0, 0.5]")
+        for g in self.group_by:
+            _check(g in ("subject", "id", "condition", "session"), "group_by", f"unknown '{g}'")
+        _check(self.n_quantiles >= 2, "n_quantiles", "must be >= 2")
+
+
+@dataclass
+class FidelityConfig:
+    """The C-VAE's fidelity report (fit_human)."""
+
+    episodes: int = 60  # simulated episodes per (gain, id) cell
+    heldout_offset: int = 100  # held-out people: panel.seed + this
+
+    def validate(self) -> None:
+        _check(self.episodes >= 2, "episodes", "must be >= 2")
 
 
 @dataclass
@@ -390,7 +425,7 @@ class DataConfig:
 # --------------------------------------------------------------------------- root
 SECTIONS = (
     "plant", "task", "panel", "human", "intent", "schedule", "env", "reward", "agent", "eval",
-    "logger", "paths", "data", "source", "split",
+    "logger", "paths", "data", "source", "split", "pareto", "fidelity",
 )  # fmt: skip
 
 
@@ -406,6 +441,8 @@ class Config:
     schedule: ScheduleConfig = MISSING
     env: EnvConfig = MISSING
     reward: RewardConfig = field(default_factory=RewardConfig)
+    pareto: ParetoConfig = field(default_factory=ParetoConfig)
+    fidelity: FidelityConfig = field(default_factory=FidelityConfig)
     agent: Any = MISSING  # one schema per option (fixed, ...)
     eval: EvalConfig = MISSING
     logger: LoggerConfig = MISSING

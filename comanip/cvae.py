@@ -112,6 +112,16 @@ class CVAE(nn.Module):
         return y, mu, logvar
 
 
+def step(model: CVAE, window, h, c, latest, d2t, fitts_id, noise_scale, eps):
+    """One tick of the person, functionally (usable with gradients): push ``latest`` [B, 4]
+    into ``window``, encode, draw z, advance the LSTM; returns (force N, window, h, c)."""
+    window = torch.cat((window[:, 1:], latest[:, None]), 1)
+    mu, _ = model.encoder(model.normalize(window))
+    z = mu if eps is None else mu + noise_scale[:, None] * eps
+    y, (h, c) = model.decoder(z[:, None], model.condition(d2t, fitts_id)[:, None], (h, c))
+    return model.force(y[:, 0]), window, h, c
+
+
 def kl_divergence(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
     """KL(N(mu, sigma^2) || N(0, 1)) summed over the latent, per sample."""
     return 0.5 * (mu * mu + logvar.exp() - 1.0 - logvar).sum(-1)
@@ -200,19 +210,15 @@ class CVAEHuman(TensorDictModuleBase):
         s = td["human"]
         d2t = self.D - td["x"]
         # the window's newest row is the last completed tick: its force, velocity, gain, d2t
-        latest = torch.stack((td["F_h"], td["v"], s["G_prev"], d2t), -1)[:, None]
+        latest = torch.stack((td["F_h"], td["v"], s["G_prev"], d2t), -1)
         s["G_prev"] = td["G_H"].clone()
-        window = torch.cat((s["window"][:, 1:], latest), 1)
-        s["window"] = window
-        m = self.model
-        mu, _ = m.encoder(m.normalize(window))
-        noise = torch.randn(mu.shape, generator=gen)
-        z = mu + xi(d2t, self.xi_0, self.xi_lambda)[:, None] * noise
-        cond = m.condition(d2t, s["id"])
-        state = (s["h"][None], s["c"][None])
-        y, (h, c) = m.decoder(z[:, None], cond[:, None], state)
+        eps = torch.randn(len(d2t), self.model.decoder.latent, generator=gen)
+        F, s["window"], h, c = step(
+            self.model, s["window"], s["h"][None], s["c"][None], latest, d2t, s["id"],
+            xi(d2t, self.xi_0, self.xi_lambda), eps,
+        )  # fmt: skip
         s["h"], s["c"] = h[0], c[0]
-        td["F_h"] = m.force(y[:, 0]).clamp(-self.force_limit, self.force_limit)
+        td["F_h"] = F.clamp(-self.force_limit, self.force_limit)
         return td
 
 
@@ -226,7 +232,8 @@ class _OneSubject:
 def fit_settings(cfg: DictConfig) -> dict:
     h = OmegaConf.to_container(cfg.human, resolve=True)
     keys = ("window", "channels", "kernel", "latent", "hidden", "condition_on_id", "kl_weight",
-            "force_input_noise", "lr", "batch", "epochs", "patience", "fit_seed",
+            "force_input_noise", "slow_weight", "rollout_epochs", "rollout_batch", "rollout_lr",
+            "rollout_hold", "rollout_force_weight", "lr", "batch", "epochs", "patience", "fit_seed",
             "train_fraction")  # fmt: skip
     return {k: h[k] for k in keys}
 

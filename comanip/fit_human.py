@@ -12,6 +12,7 @@ a panel of other people (``fidelity.heldout_panel_seed``) the model never saw.
 
 from __future__ import annotations
 
+import json
 import logging
 import shutil
 from pathlib import Path
@@ -29,7 +30,7 @@ from tqdm.auto import tqdm  # noqa: E402
 from comanip.analysis import COLORS, PROFILE_POINTS, normalized_profile, trial_metrics  # noqa: E402
 from comanip.checkpoints import save_checkpoint  # noqa: E402
 from comanip.config import validate  # noqa: E402
-from comanip.cvae import CHANNELS, build, cache_path, fit_settings, kl_divergence  # noqa: E402
+from comanip.cvae import CHANNELS, build, cache_path, fit_settings, kl_divergence, step  # noqa: E402
 from comanip.data import TrialStore, resolve_store  # noqa: E402
 from comanip.evaluation import measure, run_episodes  # noqa: E402
 from comanip.task import zone_width  # noqa: E402
@@ -77,7 +78,7 @@ def split(idx: list[int], fraction: float, seed: int) -> tuple[list[int], list[i
 
 
 # --------------------------------------------------------------------------- training
-def losses(model, seqs, ids, window, force_noise=0.0, gen=None):
+def losses(model, seqs, ids, window, force_noise=0.0, gen=None, slow_weight=1.0):
     """(reconstruction MSE, KL) over a batch of trials; ``gen`` given: training (z sampled,
     noise on the encoder's force channel against exposure bias)."""
     windows, d2t, target, mask = batch_tensors(seqs, window)
@@ -92,6 +93,9 @@ def losses(model, seqs, ids, window, force_noise=0.0, gen=None):
     y, mu, logvar = model(windows, d2t, fitts_id, noise)
     t = (target - model.mean[0]) / model.std[0]
     m = mask.float()
+    if slow_weight != 1.0:  # parking: small corrective forces the MSE would otherwise ignore
+        slow = windows[:, :, -1, 1].abs() < 0.03
+        m = m * torch.where(slow, slow_weight, 1.0)
     recon = ((y - t) ** 2 * m).sum() / m.sum()
     kl = (kl_divergence(mu, logvar) * m).sum() / m.sum()
     return recon, kl
@@ -126,7 +130,8 @@ def fit_model(
         model.train()
         for b in torch.randperm(len(batches), generator=gen).tolist():
             recon, kl = losses(model, [seqs[i] for i in batches[b]], [ids[i] for i in batches[b]],
-                               window, float(h.force_input_noise), gen)  # fmt: skip
+                               window, float(h.force_input_noise), gen,
+                               float(h.slow_weight))  # fmt: skip
             loss = recon + klw * kl
             opt.zero_grad()
             loss.backward()
@@ -148,6 +153,9 @@ def fit_model(
                 break
     bar.close()
     model.load_state_dict(best_state)
+    rollout_history = []
+    if int(h.rollout_epochs) > 0:
+        rollout_history = finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress)
     model.eval()
     with torch.no_grad():
         v_recon, v_kl = losses(model, [seqs[i] for i in val_idx], [ids[i] for i in val_idx], window)
@@ -160,6 +168,7 @@ def fit_model(
         "validation_trials": len(val_idx),
         "data_hash": store.data_hash,
         "history": history,
+        "rollout_history": rollout_history,
     }
     manifest = {
         "config": fit_settings(cfg), "data_hash": store.data_hash, "store": str(store.path),
@@ -171,6 +180,85 @@ def fit_model(
         save_checkpoint(cache_to, "human", model.state_dict(), manifest)
     metrics["manifest"] = manifest
     return model, metrics
+
+
+# --------------------------------------------------------------------------- closed loop
+def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: float):
+    """Free-running loss: the person drives the (differentiable) plant from rest at each
+    trial's gain; the simulated cart must follow the recorded one and stay where it parked.
+
+    Teacher forcing alone trains a person that never has to recover from its own errors
+    (exposure bias): in closed loop it stops short of the zone and never corrects.
+    """
+    B = len(seqs)
+    T = max(len(s) for s in seqs) + extend
+    x_rec = torch.zeros(B, T)
+    F_rec = torch.zeros(B, T)
+    mask_x = torch.zeros(B, T)
+    mask_F = torch.zeros(B, T)
+    G = torch.stack([s[0, 2] for s in seqs])
+    D = float(seqs[0][0, 3])  # d2t at rest = D (the cart starts at x = 0)
+    for b, s in enumerate(seqs):
+        n = len(s)
+        x_rec[b, :n] = D - s[:, 3]
+        x_rec[b, n:] = D - s[-1, 3]  # parked: it stays there
+        F_rec[b, :n] = s[:, 0]
+        mask_x[b, : n + extend] = 1.0
+        mask_F[b, :n] = 1.0
+    fitts_id = torch.tensor(ids, dtype=torch.float32)
+    state = plant.initial_state(B)
+    win = torch.zeros(B, window, len(CHANNELS))
+    win[..., 2] = G[:, None]
+    win[..., 3] = D
+    hidden = model.decoder.lstm.hidden_size
+    h = torch.zeros(1, B, hidden)
+    c = torch.zeros(1, B, hidden)
+    F = torch.zeros(B)
+    x = torch.zeros(B)
+    v = torch.zeros(B)
+    xs, Fs = [], []
+    for _ in range(T):
+        d2t = D - x
+        latest = torch.stack((F, v, G, d2t), -1)
+        F, win, h, c = step(model, win, h, c, latest, d2t, fitts_id, None, None)
+        x, v, _ = plant.step(state, F, G)
+        xs.append(x)
+        Fs.append(F)
+    xs, Fs = torch.stack(xs, 1), torch.stack(Fs, 1)
+    ex = ((xs - x_rec) / 0.01) ** 2  # in centimetres
+    eF = ((Fs - F_rec) / model.std[0]) ** 2
+    return (ex * mask_x).sum() / mask_x.sum() + force_weight * (eF * mask_F).sum() / mask_F.sum()
+
+
+def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True) -> list[dict]:
+    """A few epochs of free-running training after teacher forcing (``human.rollout_*``)."""
+    from comanip.plant import make_plant
+
+    h = cfg.human
+    plant = make_plant(cfg)
+    opt = torch.optim.Adam(model.parameters(), lr=float(h.rollout_lr))
+    gen = torch.Generator().manual_seed(int(h.fit_seed) + 7)
+    extend = int(round(float(h.rollout_hold) / float(cfg.plant.dt)))
+    history = []
+    quiet = None if progress else True
+    by_length = sorted(train_idx, key=lambda i: len(seqs[i]))
+    size = int(h.rollout_batch)
+    batches = [by_length[k : k + size] for k in range(0, len(by_length), size)]
+    for epoch in tqdm(range(int(h.rollout_epochs)), desc="closed loop", disable=quiet, leave=False):
+        model.train()
+        total = 0.0
+        for b in torch.randperm(len(batches), generator=gen).tolist():
+            idx = batches[b]
+            loss = rollout_loss(model, plant, [seqs[i] for i in idx], [ids[i] for i in idx],
+                                int(h.window), extend, float(h.rollout_force_weight))  # fmt: skip
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+            opt.step()
+            total += float(loss.detach()) * len(idx)
+        history.append({"epoch": epoch, "rollout_loss": total / len(train_idx)})
+    model.eval()
+    return history
 
 
 # --------------------------------------------------------------------------- fidelity
@@ -241,6 +329,8 @@ def _monotone(values: list[float], falling: bool) -> bool:
 
 def fidelity_report(cfg: DictConfig, checkpoint: Path, store: TrialStore, out_dir: Path,
                     episodes: int = 60, progress: bool = True) -> dict:  # fmt: skip
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
     cells = data_cells(cfg, store)
     sims, profiles = {}, {}
     for gain, fid in tqdm(sorted(cells), desc="fidelity", disable=None if progress else True,
@@ -339,20 +429,27 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
         cfg = _with_cvae(cfg)
     store = resolve_store(cfg, say=log.info)
     cached = cache_path(cfg, store.data_hash)
-    model, metrics = fit_model(cfg, store, cache_to=cached)
+    if cached.exists():  # the same data and settings were fitted before: reuse, say so
+        log.info("C-VAE person for this data and settings is in the cache: %s", cached)
+        public = json.loads(cached.with_suffix(".json").read_text())
+    else:
+        _, metrics = fit_model(cfg, store, cache_to=cached)
+        public = {k: v for k, v in metrics.items() if k != "manifest"}
+        write_json(cached.with_suffix(".json"), public)
     shutil.copyfile(cached, run_dir / "human.pt")
-    public = {k: v for k, v in metrics.items() if k != "manifest"}
     write_json(run_dir / "human_metrics.json", public)
     print(
-        f"C-VAE person: validation force RMSE {metrics['val_recon_rmse_N']:.2f} N, "
-        f"KL {metrics['val_kl']:.3f} ({metrics['epochs_run']} epochs)"
+        f"C-VAE person: validation force RMSE {public['val_recon_rmse_N']:.2f} N, "
+        f"KL {public['val_kl']:.3f} ({public['epochs_run']} epochs)"
     )
-    report = {"human_metrics": {k: v for k, v in public.items() if k != "history"}}
-    report["fidelity"] = fidelity_report(cfg, cached, store, run_dir)
-    held = int(cfg.panel.seed) + 100
+    report = {"human_metrics": {k: v for k, v in public.items() if "history" not in k}}
+    episodes = int(cfg.fidelity.episodes)
+    report["fidelity"] = fidelity_report(cfg, cached, store, run_dir, episodes)
+    held = int(cfg.panel.seed) + int(cfg.fidelity.heldout_offset)
     held_cfg = OmegaConf.merge(cfg, {"panel": {"seed": held}, "data": {"store": "auto"}})
     report["heldout_people"] = {"panel_seed": held, **fidelity_report(
-        held_cfg, cached, resolve_store(held_cfg, say=log.info), run_dir / "heldout")}  # fmt: skip
+        held_cfg, cached, resolve_store(held_cfg, say=log.info), run_dir / "heldout",
+        episodes)}  # fmt: skip
     write_json(run_dir / "fidelity.json", report)
     for name, part in (("training panel", report["fidelity"]),
                        (f"held-out panel {held}", report["heldout_people"])):  # fmt: skip

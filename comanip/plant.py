@@ -110,17 +110,17 @@ class Plant:
     def step(
         self, state: dict[str, torch.Tensor], F_h: torch.Tensor, G_H: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """One tick. Returns (x, v, a) of the cart after the tick; updates ``state`` in place."""
+        """One tick. Returns (x, v, a) of the cart after the tick and puts the new state into
+        ``state`` (new tensors, no in-place writes, so gradients can flow through rollouts)."""
         a_, b_, c_, d_ = self._adm
         u = G_H * F_h
-        adm = state["adm"][:, 0]
-        v_ref = c_ * adm + d_ * u
-        state["adm"][:, 0] = a_ * adm + b_ * u
+        adm = state["adm"]
+        v_ref = c_ * adm[:, 0] + d_ * u
+        state["adm"] = a_ * adm + b_ * u[:, None]
         if self.delay_ticks > 0:
             lag = state["lag"]
-            v_cmd = lag[:, 0].clone()
-            lag[:, :-1] = lag[:, 1:].clone()
-            lag[:, -1] = v_ref
+            v_cmd = lag[:, 0]
+            state["lag"] = torch.cat((lag[:, 1:], v_ref[:, None]), 1)
         else:
             v_cmd = v_ref
         robot = state["robot"] @ self._rob_At + v_cmd[:, None] * self._rob_B

@@ -113,3 +113,40 @@ def test_cvae_person_plugs_into_the_env(tmp_path):
         F = env.trace_arrays()["F_h"][:, :200]
         assert torch.isfinite(F).all() and F.abs().max() > 0
         assert not torch.equal(F[0], F[1])  # latent noise: different profiles
+
+
+@pytest.mark.slow
+def test_fit_human_command_on_a_small_store(tmp_path):
+    import json
+
+    from comanip.fit_human import run as fit_human
+
+    cfg = comanip.compose([
+        "human=cvae", f"paths.cache={tmp_path / 'cache'}", "source.sessions=1",
+        "human.epochs=2", "human.rollout_epochs=1", "human.rollout_batch=36",
+        "fidelity.episodes=4",
+    ])  # fmt: skip
+    report = fit_human(cfg, tmp_path)
+    metrics = json.loads((tmp_path / "human_metrics.json").read_text())
+    for key in ("val_recon_mse_normalized", "val_recon_rmse_N", "val_kl", "epochs_run"):
+        assert key in metrics
+    model, manifest = load_cvae(tmp_path / "human.pt", cfg)
+    assert manifest["data_hash"] and manifest["normalizer"]["channels"] == [
+        "F_h",
+        "v",
+        "G_H",
+        "d2t",
+    ]
+    saved = json.loads((tmp_path / "fidelity.json").read_text())
+    cells = saved["fidelity"]["cells"]
+    assert {(c["condition"], c["id"]) for c in cells} == {
+        (g, i) for g in ("min", "nom", "max") for i in (4, 6)
+    }
+    for c in cells:
+        for k in ("F_ave", "movement_time", "effort"):
+            assert f"{k}_sim" in c and f"{k}_data" in c and f"{k}_within_20pct" in c
+    assert saved["heldout_people"]["panel_seed"] == cfg.panel.seed + 100
+    assert "F_ave_sd_sim" in saved["fidelity"]["diversity"]
+    for fig in ("fig_fidelity_profiles.png", "fig_fidelity_metrics.png"):
+        assert (tmp_path / fig).stat().st_size > 10_000
+    assert report["human_metrics"]["epochs_run"] == 2

@@ -1,0 +1,61 @@
+"""Env ticks per second with the C-VAE person and the ANN intent estimator, N = 1024 vs 1.
+
+    python benchmarks/cvae_throughput.py [--steps 5]
+
+Weights do not change the cost, so both networks are freshly initialized ones of the default
+shapes, saved as temporary checkpoints. Each tick steps the decoder's LSTM once (its state
+carried), never re-running it over the window.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+import comanip
+from comanip.checkpoints import save_checkpoint
+from comanip.cvae import build
+from comanip.cvae import fit_settings as human_settings
+from comanip.intent import IntentNet
+from comanip.intent import fit_settings as intent_settings
+
+
+def rate(cfg, n: int, steps: int) -> float:
+    env = comanip.make_env(cfg, batch_size=n)
+    td = env.reset()
+    action = torch.full((n,), 2)
+    _, td = env.step_and_maybe_reset(td.set("action", action))
+    start = time.perf_counter()
+    for _ in range(steps):
+        _, td = env.step_and_maybe_reset(td.set("action", action))
+    return n * env.decision_ticks * steps / (time.perf_counter() - start)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=5)
+    args = parser.parse_args()
+    base = comanip.compose(["human=cvae", "agent=ann"])
+    with tempfile.TemporaryDirectory() as tmp:
+        human, intent = Path(tmp) / "human.pt", Path(tmp) / "intent.pt"
+        save_checkpoint(human, "human", build(human_settings(base)).state_dict(),
+                        {"config": human_settings(base)})  # fmt: skip
+        save_checkpoint(intent, "intent", IntentNet(40, [50] * 5, 0.01).state_dict(),
+                        {"config": intent_settings(base)})  # fmt: skip
+        cfg = comanip.compose(["human=cvae", f"human.checkpoint={human}", "agent=ann",
+                               f"intent.checkpoint={intent}"])  # fmt: skip
+        one = rate(cfg, 1, args.steps * 4)
+        many = rate(cfg, 1024, args.steps)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+    print("| human=cvae, intent=ann | ticks/s | x N = 1 |")
+    print("|---|---:|---:|")
+    print(f"| N = 1 | {one:,.0f} | 1.0 |")
+    print(f"| N = 1024 | {many:,.0f} | {many / one:,.0f} |")
+
+
+if __name__ == "__main__":
+    main()
