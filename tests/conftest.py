@@ -38,3 +38,17 @@ def intent_checkpoint(tmp_path_factory):
     net = IntentNet(cfg.intent.window, list(cfg.intent.hidden), cfg.intent.leaky_slope)
     save_checkpoint(path, "intent", net.state_dict(), {"config": fit_settings(cfg)})
     return path
+
+
+@pytest.fixture(scope="session")
+def human_checkpoint(tmp_path_factory):
+    """A C-VAE checkpoint of the default shape with untrained weights (for wiring tests)."""
+    import comanip
+    from comanip.checkpoints import save_checkpoint
+    from comanip.cvae import build, fit_settings
+
+    cfg = comanip.compose(["human=cvae"])
+    path = tmp_path_factory.mktemp("ckpt") / "human.pt"
+    save_checkpoint(path, "human", build(fit_settings(cfg)).state_dict(),
+                    {"config": fit_settings(cfg)})  # fmt: skip
+    return path

@@ -33,9 +33,13 @@ def test_required_groups_exist():
 
 
 @pytest.mark.parametrize(("group", "option"), OPTIONS, ids=[f"{g}={o}" for g, o in OPTIONS])
-def test_every_option_composes_and_instantiates(compose_cfg, intent_checkpoint, group, option):
-    # trained artifacts come from a checkpoint here, not from fitting them in the cache
+def test_every_option_composes_and_instantiates(
+    compose_cfg, intent_checkpoint, human_checkpoint, group, option
+):
+    # trained artifacts come from checkpoints here, not from fitting them in the cache
     extra = [*REQUIRED.get((group, option), []), f"intent.checkpoint={intent_checkpoint}"]
+    if (group, option) == ("human", "cvae"):
+        extra.append(f"human.checkpoint={human_checkpoint}")
     cfg = compose_cfg([f"{group}={option}", *extra])
     obj = validate(cfg)
     assert isinstance(obj, Config)
