@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import argparse
 import tempfile
-import time
 from pathlib import Path
 
 import torch
+from _common import env_rate
 
 import comanip
 from comanip.checkpoints import save_checkpoint
@@ -22,17 +22,6 @@ from comanip.cvae import build
 from comanip.cvae import fit_settings as human_settings
 from comanip.intent import IntentNet
 from comanip.intent import fit_settings as intent_settings
-
-
-def rate(cfg, n: int, steps: int) -> float:
-    env = comanip.make_env(cfg, batch_size=n)
-    td = env.reset()
-    action = torch.full((n,), 2)
-    _, td = env.step_and_maybe_reset(td.set("action", action))
-    start = time.perf_counter()
-    for _ in range(steps):
-        _, td = env.step_and_maybe_reset(td.set("action", action))
-    return n * env.decision_ticks * steps / (time.perf_counter() - start)
 
 
 def main() -> None:
@@ -48,8 +37,8 @@ def main() -> None:
                         {"config": intent_settings(base)})  # fmt: skip
         cfg = comanip.compose(["human=cvae", f"human.checkpoint={human}", "agent=ann",
                                f"intent.checkpoint={intent}"])  # fmt: skip
-        one = rate(cfg, 1, args.steps * 4)
-        many = rate(cfg, 1024, args.steps)
+        one = env_rate(cfg, 1, args.steps * 4)
+        many = env_rate(cfg, 1024, args.steps)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
     print("| human=cvae, intent=ann | ticks/s | x N = 1 |")
     print("|---|---:|---:|")

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from _common import env_rate
 from tensordict import TensorDict
 
 import comanip
@@ -49,17 +50,6 @@ def tick_latency(cfg, ticks: int) -> np.ndarray:
     finally:
         gc.enable()
     return out
-
-
-def env_rate(cfg, n: int, steps: int) -> float:
-    env = comanip.make_env(cfg, batch_size=n)
-    td = env.reset()
-    action = torch.full((n,), 2)
-    _, td = env.step_and_maybe_reset(td.set("action", action))
-    start = time.perf_counter()
-    for _ in range(steps):
-        _, td = env.step_and_maybe_reset(td.set("action", action))
-    return n * env.decision_ticks * steps / (time.perf_counter() - start)
 
 
 def main() -> None:

@@ -81,3 +81,18 @@ def check_matches(kind: str, manifest: dict, expected: dict[str, Any]) -> None:
     ]
     if diffs:
         raise CheckpointError(f"{kind} checkpoint was made for another model: " + "; ".join(diffs))
+
+
+def resolve_artifact(cfg, checkpoint: str, cache_path, fit, what: str, say=print) -> Path:
+    """The checkpoint a config names; ``auto`` means the cache, keyed by the data hash of the
+    config's trial store, fitting it there first (and saying so) when it is missing."""
+    if checkpoint != "auto":
+        return Path(checkpoint)
+    from comanip.data import resolve_store
+
+    store = resolve_store(cfg, say=say)
+    path = cache_path(cfg, store.data_hash)
+    if not path.exists():
+        say(f"comanip: no {what} for this data yet; fitting it into {path}")
+        fit(cfg, store, path)
+    return path

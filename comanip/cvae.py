@@ -24,7 +24,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torch import nn
 
-from comanip.checkpoints import CheckpointError, check_matches, load_checkpoint
+from comanip.checkpoints import CheckpointError, check_matches, load_checkpoint, resolve_artifact
 
 CHANNELS = ("F_h", "v", "G_H", "d2t")
 SHAPE_KEYS = ("window", "channels", "kernel", "latent", "hidden", "condition_on_id")
@@ -267,18 +267,14 @@ def _plain(value):
 
 
 def resolve_human_checkpoint(cfg: DictConfig, say=print) -> Path:
-    if cfg.human.checkpoint != "auto":
-        return Path(cfg.human.checkpoint)
-    from comanip.data import resolve_store
+    """The checkpoint ``human.checkpoint`` names; ``auto`` fits one on the store if needed."""
 
-    store = resolve_store(cfg, say=say)
-    path = cache_path(cfg, store.data_hash)
-    if not path.exists():
+    def fit(cfg, store, path):
         from comanip.fit_human import fit_model
 
-        say(f"comanip: no C-VAE person for this data yet; fitting it into {path}")
         fit_model(cfg, store, cache_to=path)
-    return path
+
+    return resolve_artifact(cfg, cfg.human.checkpoint, cache_path, fit, "C-VAE person", say)
 
 
 def make_cvae_human(cfg: DictConfig, say=print) -> CVAEHuman:

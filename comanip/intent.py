@@ -22,7 +22,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
-from comanip.checkpoints import CheckpointError, check_matches, load_checkpoint
+from comanip.checkpoints import CheckpointError, check_matches, load_checkpoint, resolve_artifact
 
 CLASSES = ("accelerate", "decelerate", "no_change")
 ACCELERATE, DECELERATE, NO_CHANGE = 0, 1, 2
@@ -166,18 +166,13 @@ def load_intent_net(path: str | Path, cfg: DictConfig | None = None) -> tuple[In
 
 def resolve_intent_checkpoint(cfg: DictConfig, say=print) -> Path:
     """The checkpoint ``intent.checkpoint`` names; ``auto`` fits one on the store if needed."""
-    if cfg.intent.checkpoint != "auto":
-        return Path(cfg.intent.checkpoint)
-    from comanip.data import resolve_store
 
-    store = resolve_store(cfg, say=say)
-    path = cache_path(cfg, store.data_hash)
-    if not path.exists():
+    def fit(cfg, store, path):
         from comanip.fit_intent import fit_and_report
 
-        say(f"comanip: no intent estimator for this data yet; fitting it into {path}")
         fit_and_report(cfg, store, out_dir=None, cache_to=path)
-    return path
+
+    return resolve_artifact(cfg, cfg.intent.checkpoint, cache_path, fit, "intent estimator", say)
 
 
 def make_intent(cfg: DictConfig, say=print) -> TensorDictModuleBase:
