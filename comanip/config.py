@@ -492,6 +492,17 @@ def register_configs() -> None:
             cs.store(group=f"schema/{group}", name=name, node=schema)
 
 
+def derive(cfg: DictConfig, **nodes: Any) -> DictConfig:
+    """A copy of ``cfg`` with whole top-level nodes replaced (a dataclass becomes its typed
+    node), for a stage that runs another stage's setup, e.g. the protocol under fixed gains."""
+    out = cfg.copy()
+    OmegaConf.set_struct(out, False)
+    for key, value in nodes.items():
+        out[key] = OmegaConf.structured(value) if hasattr(value, "__dataclass_fields__") else value
+    OmegaConf.set_struct(out, True)
+    return out
+
+
 def validate(cfg: DictConfig) -> Config:
     """Turn a composed config into checked objects; raises :class:`ConfigError` naming the key."""
     view = cfg.copy()

@@ -247,15 +247,14 @@ def protocol(cfg: DictConfig) -> list[dict]:
 def panel_config(cfg: DictConfig) -> DictConfig:
     """The config the protocol runs under: the synthetic panel with fixed gains (whatever
     person, agent or intent estimator ``cfg`` has chosen for its own stage)."""
-    from comanip.config import FixedAgentConfig, IntentConfig, ParametricHumanConfig
+    from comanip.config import FixedAgentConfig, IntentConfig, ParametricHumanConfig, derive
 
-    out = cfg.copy()
-    OmegaConf.set_struct(out, False)
-    out.agent = OmegaConf.structured(FixedAgentConfig(gain="nom"))
-    out.intent = OmegaConf.structured(IntentConfig(kind="none", window=int(cfg.intent.window)))
-    out.human = OmegaConf.structured(ParametricHumanConfig())
-    OmegaConf.set_struct(out, True)
-    return out
+    return derive(
+        cfg,
+        agent=FixedAgentConfig(gain="nom"),
+        intent=IntentConfig(kind="none", window=int(cfg.intent.window)),
+        human=ParametricHumanConfig(),
+    )
 
 
 def collect_synthetic(cfg: DictConfig, progress: bool = True) -> tuple[list[dict], list[dict]]:

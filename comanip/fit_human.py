@@ -264,23 +264,18 @@ def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True)
 # --------------------------------------------------------------------------- fidelity
 def simulate(cfg: DictConfig, checkpoint: Path, gain: str, fitts_id: int, episodes: int,
              seed: int):  # fmt: skip
-    from comanip import compose
+    """Closed loop with the learned person (this ``cfg.human``, from ``checkpoint``) under a
+    fixed gain at one ID, on the same plant and task as ``cfg``."""
+    from comanip.config import FixedAgentConfig, IntentConfig, derive
 
-    overrides = ["human=cvae", f"human.checkpoint={checkpoint}", f"agent=fixed_{gain}"]
-    sim_cfg = compose([*overrides, f"id={fitts_id}", *_carry(cfg)])
+    human = cfg.human.copy()
+    human.checkpoint = str(checkpoint)
+    sim_cfg = derive(
+        cfg, agent=FixedAgentConfig(gain=gain), id=int(fitts_id), human=human,
+        intent=IntentConfig(kind="none", window=int(cfg.intent.window)),
+    )  # fmt: skip
     eps = run_episodes(sim_cfg, episodes, seed=seed, progress=False)
     return eps, measure(sim_cfg, eps)
-
-
-def _carry(cfg: DictConfig) -> list[str]:
-    """Overrides that keep the simulation on the same task and plant as ``cfg``."""
-    out = []
-    for group in ("plant", "task"):
-        for k, v in OmegaConf.to_container(cfg[group], resolve=True).items():
-            out.append(f"{group}.{k}={v}")
-    for k in ("xi_0", "xi_lambda", "force_limit"):
-        out.append(f"human.{k}={cfg.human[k]}")
-    return out
 
 
 def data_cells(cfg: DictConfig, store: TrialStore) -> dict[tuple[str, int], list[dict]]:
@@ -468,13 +463,9 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
 
 def _with_cvae(cfg: DictConfig) -> DictConfig:
     """``python -m comanip.fit_human`` without ``human=cvae``: the C-VAE's defaults."""
-    from comanip.config import CVAEHumanConfig
+    from comanip.config import CVAEHumanConfig, derive
 
-    out = cfg.copy()
-    OmegaConf.set_struct(out, False)
-    out.human = OmegaConf.structured(CVAEHumanConfig())
-    OmegaConf.set_struct(out, True)
-    return out
+    return derive(cfg, human=CVAEHumanConfig())
 
 
 @hydra.main(config_path="conf", config_name="config", version_base="1.3")
