@@ -113,8 +113,9 @@ def trends(means: list[dict]) -> dict[str, dict]:
 
 
 # --------------------------------------------------------------------------- profiles
-def normalized_profile(a: dict[str, np.ndarray], D: float, W: float) -> dict[str, np.ndarray]:
-    """F_h and v resampled onto normalized time over the movement [t_i, t_f]."""
+def normalized_profile(a: dict[str, np.ndarray], D: float, W: float,
+                       keys: tuple[str, ...] = ("F_h", "v")) -> dict[str, np.ndarray]:  # fmt: skip
+    """Signals (default F_h and v) resampled onto normalized time over the movement [t_i, t_f]."""
     v = a["v"]
     speed = np.abs(v)
     peak = speed.max() if speed.size else 0.0
@@ -125,7 +126,7 @@ def normalized_profile(a: dict[str, np.ndarray], D: float, W: float) -> dict[str
     t_f = max(t_f, t_i + 1)
     grid = np.linspace(t_i, t_f, PROFILE_POINTS)
     ticks = np.arange(len(v))
-    return {k: np.interp(grid, ticks, a[k]) for k in ("F_h", "v")}
+    return {k: np.interp(grid, ticks, a[k]) for k in keys}
 
 
 def profiles(store: TrialStore) -> dict[tuple[str, int], dict[str, np.ndarray]]:

@@ -151,6 +151,7 @@ class CVAEHumanConfig:
     latent: int = 8
     hidden: int = 32  # LSTM
     condition_on_id: bool = True  # the decoder also sees the task's ID (besides d2t)
+    condition_on_gain: bool = True  # ... and the gain G_H it last felt
     kl_weight: float = 0.01  # on normalized force; 1 (Eq. 2.8 read literally) collapses z
     force_input_noise: float = 0.5  # sd added to the encoder's force channel in training
     slow_weight: float = 1.0  # loss weight of ticks with |v| < 0.03 m/s (parking) vs moving
@@ -159,7 +160,8 @@ class CVAEHumanConfig:
     rollout_batch: int = 64
     rollout_lr: float = 0.0005
     rollout_hold: float = 1.0  # s after a trial's end the cart must stay where it parked
-    rollout_force_weight: float = 0.1  # force error vs position error in the rollout loss
+    rollout_force_weight: float = 0.3  # force error vs position error in the rollout loss
+    rollout_velocity_weight: float = 1.0  # velocity error (per 0.1 m/s) vs position error
     xi_0: float = 1.0  # latent noise far from the target (latent standard units)
     xi_lambda: float = 0.05  # m: the noise shrinks as exp(-|d2t| / lambda) near the target
     force_limit: float = 150.0  # N, a physical bound on what the model may output
@@ -295,12 +297,21 @@ class FidelityConfig:
 class RewardConfig:
     """r = -(w P + (1 - w) J) over each decision chunk, P and J scaled to about [0, 1]."""
 
-    w: float = 0.65
-    effort_scale: float = 2.0  # J (N m) per chunk mapped to 1 until the Pareto scalers exist
-    jerk_scale: float = 1.0  # (m/s^3)^2 s per chunk mapped to 1
+    w: Any = 0.65  # a float in [0, 1], or "auto": the Pareto analysis' choice
+    scalers: str = "auto"  # auto: Pareto scalers fitted on the store (cached); a pareto.json;
+    # or none: the fixed scales below (P / effort_scale, J / jerk_scale)
+    effort_scale: float = 2.0  # J (N m) per chunk mapped to 1, only with scalers=none
+    jerk_scale: float = 1.0  # (m/s^3)^2 s per chunk mapped to 1, only with scalers=none
 
     def validate(self) -> None:
-        _check(0.0 <= self.w <= 1.0, "w", f"must be in [0, 1], got {self.w}")
+        if isinstance(self.w, str):
+            _check(self.w == "auto", "w", f"a number in [0, 1] or 'auto', got '{self.w}'")
+            _check(self.scalers != "none", "w", "'auto' needs the Pareto analysis (scalers)")
+        else:
+            _check(isinstance(self.w, int | float) and not isinstance(self.w, bool), "w",
+                   f"a number in [0, 1] or 'auto', got {self.w!r}")  # fmt: skip
+            _check(0.0 <= float(self.w) <= 1.0, "w", f"must be in [0, 1], got {self.w}")
+        _check(bool(self.scalers), "scalers", "auto, none or the path of a pareto.json")
         _positive(self, "effort_scale", "jerk_scale")
 
 
@@ -329,6 +340,111 @@ class AnnAgentConfig:
         _check(self.kind == "ann", "kind", "must be 'ann' for this schema")
 
 
+@dataclass
+class DDQNAgentConfig:
+    """ANN + DDQN (thesis Table 3.2): a Double DQN picks K_HII's multiplier every decision.
+
+    Thesis values are per episode of a sequential trainer; with ``envs`` episodes simulated at
+    once the translation is: epsilon decays once per finished episode (eps_init decay^k, floor
+    eps_end), and the target network syncs after every ``target_sync_episodes`` finished
+    episodes (TorchRL's HardUpdate, stepped once per finished episode).
+    """
+
+    kind: str = "ddqn"
+    checkpoint: str = "none"  # a trained agent (train's checkpoints/final.pt) for evaluate
+    episodes: int = 21000
+    batch_size: int = 512
+    memory: int = 50000  # replay buffer, transitions
+    lr: float = 0.01
+    gamma: float = 0.9
+    target_sync_episodes: int = 30
+    eps_init: float = 1.0
+    eps_decay: float = 0.92  # per finished episode
+    eps_end: float = 0.1
+    hidden: list[int] = field(default_factory=lambda: [200, 500, 200, 100])
+    # how the batched collector realizes it (not in the thesis)
+    envs: int = 128  # episodes simulated at once
+    steps_per_batch: int = 0  # decisions per slot per collector batch; 0: the longest episode
+    updates_per_batch: int = 256  # gradient steps after each collector batch
+    warmup_frames: int = 2048  # transitions in the buffer before the first update
+    grad_clip: float = 10.0  # max gradient norm
+
+    def validate(self) -> None:
+        _check(self.kind == "ddqn", "kind", "must be 'ddqn' for this schema")
+        _positive(self, "episodes", "batch_size", "memory", "lr", "target_sync_episodes", "envs",
+                  "grad_clip")  # fmt: skip
+        _check(self.steps_per_batch >= 0, "steps_per_batch", "must be >= 0 (0: automatic)")
+        _check(0.0 <= self.gamma < 1.0, "gamma", f"must be in [0, 1), got {self.gamma}")
+        _check(0.0 < self.eps_decay <= 1.0, "eps_decay", "must be in (0, 1]")
+        _check(0.0 <= self.eps_end <= self.eps_init <= 1.0, "eps_end",
+               "needs 0 <= eps_end <= eps_init <= 1")  # fmt: skip
+        _check(len(self.hidden) >= 1 and min(self.hidden) >= 1, "hidden", "layer sizes >= 1")
+        _check(self.updates_per_batch >= 0, "updates_per_batch", "must be >= 0")
+        _check(self.warmup_frames >= 0, "warmup_frames", "must be >= 0")
+        _check(self.batch_size <= self.memory, "batch_size", "must be <= memory")
+
+
+# --------------------------------------------------------------------------- train
+@dataclass
+class TrainConfig:
+    """The training loop around the agent (``python -m comanip.train``)."""
+
+    resume: str = "none"  # a checkpoint of an earlier run (checkpoints/last.pt) to continue
+    checkpoint_every: int = 50  # collector batches between periodic checkpoints; 0 = final only
+    eval_every: int = 50  # collector batches between greedy evaluations; 0 = final only
+    eval_episodes: int = 64  # during training
+    final_eval_episodes: int = 256  # the final comparison against agent=ann
+    eval_seed_offset: int = 10000  # evaluation seeds = seed + this (never used in training)
+    progress: bool = True
+
+    def validate(self) -> None:
+        _check(bool(self.resume), "resume", "a checkpoint path or 'none'")
+        _check(self.checkpoint_every >= 0, "checkpoint_every", "must be >= 0")
+        _check(self.eval_every >= 0, "eval_every", "must be >= 0")
+        _positive(self, "eval_episodes", "final_eval_episodes")
+
+
+# --------------------------------------------------------------------------- safety
+@dataclass
+class SafetyConfig:
+    """The shield between every controller and the plant (comanip.safety)."""
+
+    enabled: bool = True
+    rate_limit: float = 5.0  # |dG_H/dt| per second
+    passivity: bool = True  # limit decreases of G_H while moving: dG/dt >= -(2 / tau) G
+    passivity_relax: float = 1.0  # > 1 loosens the passivity bound by this factor
+    v_moving: float = 0.005  # m/s: the passivity bound holds above this speed
+    v_limit: float = 1.0  # m/s: stop the robot (v_ref = 0) for the episode above this
+    force_range: float = 500.0  # N: a sensed |F_h| beyond it is a sensor fault
+    velocity_range: float = 5.0  # m/s: a sensed |v| beyond it is a sensor fault
+    fault_ramp: float = 1.0  # per second: G_H ramps towards G_nom during a fault
+
+    def validate(self) -> None:
+        _positive(self, "rate_limit", "v_limit", "force_range", "velocity_range", "fault_ramp")
+        _check(self.passivity_relax >= 1.0, "passivity_relax", "must be >= 1 (1 = the bound)")
+        _check(self.v_moving >= 0, "v_moving", "must be >= 0")
+
+
+# --------------------------------------------------------------------------- faults
+@dataclass
+class FaultsConfig:
+    """Sensor and actuator faults (comanip.faults); all zero = off. ``level`` scales them."""
+
+    level: float = 1.0
+    force_noise: float = 0.0  # N, Gaussian, per tick
+    force_bias: float = 0.0  # N, sd of a bias drawn per episode
+    delay: int = 0  # ticks the sensed signals lag
+    drop: float = 0.0  # probability a sample is lost (the last value is held)
+    velocity_noise: float = 0.0  # m/s, Gaussian, per tick
+    v_saturation: float = 0.0  # m/s: the robot's velocity command saturates; 0 = off
+
+    def validate(self) -> None:
+        for name in ("level", "force_noise", "force_bias", "velocity_noise", "v_saturation"):
+            _check(getattr(self, name) >= 0, name, "must be >= 0")
+        _check(self.delay >= 0, "delay", "must be >= 0")
+        _check(0.0 <= self.drop <= 1.0, "drop", "must be in [0, 1]")
+
+
 # --------------------------------------------------------------------------- eval
 @dataclass
 class EvalConfig:
@@ -336,11 +452,31 @@ class EvalConfig:
     batch: int = 1024  # most episodes simulated at once
     traces: bool = True  # write per-tick traces of every episode
     confidence: float = 0.95
+    # a grid of cells in one run (comanip.comparison); empty lists: the configured one
+    controllers: list[str] = field(default_factory=list)  # fixed_min|fixed_nom|fixed_max|ann|ddqn
+    ids: list[int] = field(default_factory=list)
+    humans: list[str] = field(default_factory=list)  # cvae | parametric | heldout
+    fault_levels: list[float] = field(default_factory=list)  # scales the faults preset
+    train_seeds: list[int] = field(default_factory=lambda: [0, 1, 2])  # ddqn, one agent each
+    seed_offset: int = 20000  # a grid evaluates on seeds seed + this (never seen in training)
+    bootstrap: int = 2000  # resamples for the intervals of a grid
 
     def validate(self) -> None:
         _check(self.episodes >= 1, "episodes", f"must be >= 1, got {self.episodes}")
         _check(self.batch >= 1, "batch", "must be >= 1")
         _check(0 < self.confidence < 1, "confidence", "must be in (0, 1)")
+        known = ("fixed_min", "fixed_nom", "fixed_max", "ann", "ddqn")
+        for c in self.controllers:
+            _check(c in known, "controllers", f"unknown controller '{c}', use {known}")
+        for i in self.ids:
+            _check(i in FITTS_IDS, "ids", f"unknown id {i}, use {FITTS_IDS}")
+        for h in self.humans:
+            _check(h in ("cvae", "parametric", "heldout"), "humans",
+                   f"unknown person '{h}', use cvae|parametric|heldout")  # fmt: skip
+        for f in self.fault_levels:
+            _check(f >= 0, "fault_levels", "must be >= 0")
+        _check(len(self.train_seeds) >= 1, "train_seeds", "needs at least one seed")
+        _check(self.bootstrap >= 100, "bootstrap", "must be >= 100")
 
 
 # --------------------------------------------------------------------------- logger
@@ -349,6 +485,7 @@ class LoggerConfig:
     kind: str = "csv"  # csv | wandb | tensorboard | none
     project: str = "comanip"
     mode: str = "auto"  # wandb: auto = offline unless WANDB_API_KEY is set
+    api_key: str | None = None  # wandb key; moved into WANDB_API_KEY and redacted at start
 
     def validate(self) -> None:
         kinds = ("csv", "wandb", "tensorboard", "none")
@@ -376,6 +513,7 @@ class SyntheticSourceConfig:
     same order for every subject)."""
 
     kind: str = "synthetic"
+    seed: int = 0  # the protocol's order and the trials' noise (the people: panel.seed)
     sessions: int = 10
     reps_per_session: int = 2
     conditions: list[str] = field(default_factory=lambda: list(CONDITIONS))
@@ -422,10 +560,79 @@ class DataConfig:
         _check(bool(self.store), "store", "must be a path or 'auto'")
 
 
+# --------------------------------------------------------------------------- deploy
+@dataclass
+class SimRobotConfig:
+    """The simulator in wall-clock time (the configured person pushes the cart)."""
+
+    kind: str = "sim"
+
+    def validate(self) -> None:
+        _check(self.kind == "sim", "kind", "must be 'sim' for this schema")
+
+
+@dataclass
+class URRobotConfig:
+    """A Universal Robots arm through ur_rtde (speedL along one base axis)."""
+
+    kind: str = "ur_rtde"
+    host: str = ""
+    axis: int = 0  # base-frame axis of the rail: 0 x, 1 y, 2 z
+    acceleration: float = 1.0  # m/s^2 for speedL
+    max_speed: float = 0.6  # m/s, below the robot's own limits
+
+    def validate(self) -> None:
+        _check(self.kind == "ur_rtde", "kind", "must be 'ur_rtde' for this schema")
+        _check(bool(self.host), "host", "give the robot's address: robot.host=192.168.1.10")
+        _check(self.axis in (0, 1, 2), "axis", "0, 1 or 2")
+        _positive(self, "acceleration", "max_speed")
+
+
+@dataclass
+class SimSensorConfig:
+    kind: str = "sim"
+    silent_after: float = 0.0  # s: the sensor stops answering (watchdog tests); 0 = never
+
+    def validate(self) -> None:
+        _check(self.kind == "sim", "kind", "must be 'sim' for this schema")
+        _check(self.silent_after >= 0, "silent_after", "must be >= 0")
+
+
+@dataclass
+class NetFTSensorConfig:
+    """ATI Net F/T, RDT over UDP (port 49152)."""
+
+    kind: str = "netft"
+    host: str = ""
+    axis: int = 0  # Fx, Fy, Fz
+    counts_per_force: float = 1000000.0  # the sensor's calibration (see its web page)
+    sign: float = 1.0  # +1 if pushing the cart forward reads positive
+
+    def validate(self) -> None:
+        _check(self.kind == "netft", "kind", "must be 'netft' for this schema")
+        _check(bool(self.host), "host", "give the sensor's address: sensor.host=192.168.1.1")
+        _check(self.axis in (0, 1, 2), "axis", "0, 1 or 2")
+        _positive(self, "counts_per_force")
+
+
+@dataclass
+class DeployConfig:
+    controller: str = "auto"  # a runtime export (.npz); auto: built from the checkpoints
+    duration: float = 20.0  # s of wall time at most (a trial also ends when it succeeds)
+    sensor_timeout: float = 0.05  # s without a force sample before the watchdog stops
+    watchdog: float = 0.024  # s a tick may overrun its deadline before the watchdog stops
+    subject: int = 0  # written into the trial store
+    condition: str = "adaptive"
+
+    def validate(self) -> None:
+        _positive(self, "duration", "sensor_timeout", "watchdog")
+
+
 # --------------------------------------------------------------------------- root
 SECTIONS = (
     "plant", "task", "panel", "human", "intent", "schedule", "env", "reward", "agent", "eval",
-    "logger", "paths", "data", "source", "split", "pareto", "fidelity",
+    "logger", "paths", "data", "source", "split", "pareto", "fidelity", "train", "safety",
+    "faults", "robot", "sensor", "deploy",
 )  # fmt: skip
 
 
@@ -443,7 +650,13 @@ class Config:
     reward: RewardConfig = field(default_factory=RewardConfig)
     pareto: ParetoConfig = field(default_factory=ParetoConfig)
     fidelity: FidelityConfig = field(default_factory=FidelityConfig)
-    agent: Any = MISSING  # one schema per option (fixed, ...)
+    agent: Any = MISSING  # one schema per option (fixed, ann, ddqn)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    safety: SafetyConfig = MISSING
+    faults: FaultsConfig = MISSING
+    robot: Any = MISSING  # sim | ur_rtde
+    sensor: Any = MISSING  # sim | netft
+    deploy: DeployConfig = field(default_factory=DeployConfig)
     eval: EvalConfig = MISSING
     logger: LoggerConfig = MISSING
     paths: PathsConfig = MISSING
@@ -451,6 +664,7 @@ class Config:
     source: Any = MISSING  # one schema per option (synthetic, csv, store)
     split: SplitConfig = MISSING
     export: str | None = None  # collect: also write the store as CSV files into this folder
+    sweep_dir: str | None = None  # report: the multirun folder to gather
 
     def __post_init__(self) -> None:
         _check(self.id in FITTS_IDS, "id", f"must be one of {FITTS_IDS}, got {self.id}")
@@ -471,8 +685,12 @@ SCHEMAS: dict[str, dict[str, type]] = {
     "intent": {"intent": IntentConfig},
     "schedule": {"schedule": ScheduleConfig},
     "env": {"env": EnvConfig},
-    "agent": {"fixed": FixedAgentConfig, "ann": AnnAgentConfig},
+    "agent": {"fixed": FixedAgentConfig, "ann": AnnAgentConfig, "ddqn": DDQNAgentConfig},
     "eval": {"eval": EvalConfig},
+    "safety": {"safety": SafetyConfig},
+    "faults": {"faults": FaultsConfig},
+    "robot": {"sim": SimRobotConfig, "ur_rtde": URRobotConfig},
+    "sensor": {"sim": SimSensorConfig, "netft": NetFTSensorConfig},
     "logger": {"logger": LoggerConfig},
     "paths": {"paths": PathsConfig},
     "split": {"split": SplitConfig},

@@ -27,7 +27,15 @@ from torch import nn
 from comanip.checkpoints import CheckpointError, check_matches, load_checkpoint, resolve_artifact
 
 CHANNELS = ("F_h", "v", "G_H", "d2t")
-SHAPE_KEYS = ("window", "channels", "kernel", "latent", "hidden", "condition_on_id")
+SHAPE_KEYS = (
+    "window",
+    "channels",
+    "kernel",
+    "latent",
+    "hidden",
+    "condition_on_id",
+    "condition_on_gain",
+)
 
 
 class Encoder(nn.Module):
@@ -57,7 +65,9 @@ class Decoder(nn.Module):
     """LSTM over [z, condition] -> next-tick force (normalized); whole sequences or one step.
 
     The condition is d2t (the thesis) and, with ``condition_on_id``, the task's ID, so one
-    model serves both zone widths (the thesis does not say how it told them apart).
+    model serves both zone widths (the thesis does not say how it told them apart); with
+    ``condition_on_gain``, the gain the person last felt, so the force level can follow it
+    (through the encoder's window alone the person under-pushes at low gains, see README).
     """
 
     def __init__(self, latent: int, hidden: int, n_condition: int = 1):
@@ -76,12 +86,13 @@ class CVAE(nn.Module):
     """Encoder + decoder + the normalizer of the four channels (buffers)."""
 
     def __init__(self, window: int, channels: list[int], kernel: int, latent: int, hidden: int,
-                 condition_on_id: bool = True):  # fmt: skip
+                 condition_on_id: bool = True, condition_on_gain: bool = False):  # fmt: skip
         super().__init__()
         self.window = window
         self.condition_on_id = condition_on_id
+        self.condition_on_gain = condition_on_gain
         self.encoder = Encoder(window, channels, kernel, latent)
-        self.decoder = Decoder(latent, hidden, 2 if condition_on_id else 1)
+        self.decoder = Decoder(latent, hidden, 1 + int(condition_on_id) + int(condition_on_gain))
         self.register_buffer("mean", torch.zeros(len(CHANNELS)))
         self.register_buffer("std", torch.ones(len(CHANNELS)))
 
@@ -92,12 +103,15 @@ class CVAE(nn.Module):
         """Normalized decoder output -> N."""
         return y * self.std[0] + self.mean[0]
 
-    def condition(self, d2t: torch.Tensor, fitts_id: torch.Tensor) -> torch.Tensor:
-        """Decoder condition ``[..., n]`` from raw d2t and ID (broadcast)."""
-        d = ((d2t - self.mean[3]) / self.std[3])[..., None]
-        if not self.condition_on_id:
-            return d
-        return torch.cat((d, (fitts_id - 5.0).expand_as(d2t)[..., None]), -1)
+    def condition(self, d2t: torch.Tensor, fitts_id: torch.Tensor,
+                  gain: torch.Tensor) -> torch.Tensor:  # fmt: skip
+        """Decoder condition ``[..., n]`` from raw d2t, ID (broadcast) and gain."""
+        parts = [((d2t - self.mean[3]) / self.std[3])[..., None]]
+        if self.condition_on_id:
+            parts.append((fitts_id - 5.0).expand_as(d2t)[..., None])
+        if self.condition_on_gain:
+            parts.append(((gain - self.mean[2]) / self.std[2])[..., None])
+        return torch.cat(parts, -1)
 
     def forward(self, windows: torch.Tensor, d2t: torch.Tensor, fitts_id: torch.Tensor,
                 noise: torch.Tensor | None = None):  # fmt: skip
@@ -108,7 +122,7 @@ class CVAE(nn.Module):
         """
         mu, logvar = self.encoder(self.normalize(windows))
         z = mu if noise is None else mu + torch.exp(0.5 * logvar) * noise
-        y, _ = self.decoder(z, self.condition(d2t, fitts_id))
+        y, _ = self.decoder(z, self.condition(d2t, fitts_id, windows[..., -1, 2]))
         return y, mu, logvar
 
 
@@ -118,7 +132,8 @@ def step(model: CVAE, window, h, c, latest, d2t, fitts_id, noise_scale, eps):
     window = torch.cat((window[:, 1:], latest[:, None]), 1)
     mu, _ = model.encoder(model.normalize(window))
     z = mu if eps is None else mu + noise_scale[:, None] * eps
-    y, (h, c) = model.decoder(z[:, None], model.condition(d2t, fitts_id)[:, None], (h, c))
+    cond = model.condition(d2t, fitts_id, latest[:, 2])
+    y, (h, c) = model.decoder(z[:, None], cond[:, None], (h, c))
     return model.force(y[:, 0]), window, h, c
 
 
@@ -231,7 +246,8 @@ class _OneSubject:
 # --------------------------------------------------------------------------- checkpoints
 def fit_settings(cfg: DictConfig) -> dict:
     h = OmegaConf.to_container(cfg.human, resolve=True)
-    keys = ("window", "channels", "kernel", "latent", "hidden", "condition_on_id", "kl_weight",
+    keys = ("window", "channels", "kernel", "latent", "hidden", "condition_on_id",
+            "condition_on_gain", "rollout_velocity_weight", "kl_weight",
             "force_input_noise", "slow_weight", "rollout_epochs", "rollout_batch", "rollout_lr",
             "rollout_hold", "rollout_force_weight", "lr", "batch", "epochs", "patience", "fit_seed",
             "train_fraction")  # fmt: skip
@@ -246,7 +262,8 @@ def cache_path(cfg: DictConfig, data_hash: str) -> Path:
 
 def build(conf: dict) -> CVAE:
     return CVAE(conf["window"], list(conf["channels"]), conf["kernel"], conf["latent"],
-                conf["hidden"], bool(conf.get("condition_on_id", True)))  # fmt: skip
+                conf["hidden"], bool(conf.get("condition_on_id", True)),
+                bool(conf.get("condition_on_gain", False)))  # fmt: skip
 
 
 def load_cvae(path: str | Path, cfg: DictConfig | None = None) -> tuple[CVAE, dict]:

@@ -201,7 +201,6 @@ def config_hash(cfg: DictConfig) -> str:
         k: OmegaConf.to_container(cfg[k], resolve=True)
         for k in ("plant", "task", "panel", "source")
     }
-    parts["seed"] = int(cfg.seed)
     parts["sim"] = SIM_VERSION
     text = json.dumps(parts, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
@@ -225,7 +224,7 @@ def protocol(cfg: DictConfig) -> list[dict]:
         for fid in src.ids
         for rep in range(int(src.reps_per_session))
     ]
-    gen = torch.Generator().manual_seed(int(cfg.seed))
+    gen = torch.Generator().manual_seed(int(src.seed))
     orders = [torch.randperm(len(cells), generator=gen).tolist() for _ in range(int(src.sessions))]
     trials = []
     for subject in range(int(cfg.panel.n_subjects)):
@@ -247,13 +246,20 @@ def protocol(cfg: DictConfig) -> list[dict]:
 def panel_config(cfg: DictConfig) -> DictConfig:
     """The config the protocol runs under: the synthetic panel with fixed gains (whatever
     person, agent or intent estimator ``cfg`` has chosen for its own stage)."""
-    from comanip.config import FixedAgentConfig, IntentConfig, ParametricHumanConfig, derive
+    from comanip.config import (
+        FixedAgentConfig,
+        IntentConfig,
+        ParametricHumanConfig,
+        RewardConfig,  # fmt: skip
+        derive,
+    )
 
     return derive(
         cfg,
         agent=FixedAgentConfig(gain="nom"),
         intent=IntentConfig(kind="none", window=int(cfg.intent.window)),
         human=ParametricHumanConfig(),
+        reward=RewardConfig(scalers="none"),  # a store records no reward
     )
 
 
@@ -270,7 +276,7 @@ def collect_synthetic(cfg: DictConfig, progress: bool = True) -> tuple[list[dict
         "G_fixed": torch.tensor([gains[t["condition"]] for t in trials]),
     }
     eps = run_episodes(
-        panel_config(cfg), len(trials), seed=int(cfg.seed), batch=len(trials), reset=reset,
+        panel_config(cfg), len(trials), seed=int(cfg.source.seed), batch=len(trials), reset=reset,
         progress=progress, desc="collect",
     )  # fmt: skip
     dt = float(cfg.plant.dt)

@@ -3,16 +3,20 @@
 Inside ``_step`` the env runs ``env.decision_ticks`` control ticks at 125 Hz for all N episodes
 at once. Each tick:
 
-    K_HII = intent(window of v, F_h)          (intent=none: 0)
+    K_HII = intent(window of sensed v, F_h)   (intent=none: 0)
     G_H   = schedule(I += c a K_HII dt)        (fixed-gain agents pin G_H)
+    G_H   = shield(G_H, sensed F_h, v)         bounds, rate, passivity, faults, velocity stop
     F_h   = human(x, v seen a reaction delay ago, G_H)
     x, v  = plant(G_H F_h)                     F_r from the cart's mass and rail friction
+    sensed F_h, v = faults(F_h, v)             what the controller sees next (faults=none: true)
     task: zone, hold, success, time limit;     effort and jerk accumulate
 
 The agent observes the last ``env.obs_ticks`` ticks of (v, F_h, G_H, K_HII), picks a multiplier
-index and is rewarded -(w P + (1 - w) J) over the chunk. Episodes that end mid-chunk stop
-counting (their state keeps evolving but nothing of it is recorded or rewarded); TorchRL
-resets them through ``"_reset"``.
+index and is rewarded -(w P_s + (1 - w) J_s) over the chunk, P_s and J_s the chunk's effort and
+jerk through the Pareto scalers (:func:`comanip.pareto.make_reward`). Per episode the env also
+reports the means of P_s and J_s over its chunks and their cost (``episode_*``). Episodes
+that end mid-chunk stop counting (their state keeps evolving but nothing of it is recorded or
+rewarded); TorchRL resets them through ``"_reset"``.
 """
 
 from __future__ import annotations
@@ -25,10 +29,13 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from comanip.faults import make_faults
 from comanip.intent import make_intent
 from comanip.metrics import JerkMeter
+from comanip.pareto import make_reward
 from comanip.people import make_human
 from comanip.plant import make_plant
+from comanip.safety import make_shield
 from comanip.schedule import make_schedule
 from comanip.task import Task, zone_width
 
@@ -65,15 +72,16 @@ class CoManipEnv(EnvBase):
         self.needs_window = bool(getattr(self.intent, "needs_window", False))
         self.window = int(cfg.intent.window)
         self.schedule = make_schedule(cfg)
+        self.shield = make_shield(cfg)
+        self.faults = make_faults(cfg)
+        self.v_saturation = float(self.faults.levels.v_saturation) or None
         self.multipliers = torch.tensor(list(cfg.env.multipliers), dtype=torch.float32)
         self.decision_ticks = int(cfg.env.decision_ticks)
         self.obs_ticks = int(cfg.env.obs_ticks)
         self.record = bool(cfg.env.record if record is None else record)
         self.max_ticks = self.task.limit_ticks
         self.max_steps = math.ceil(self.max_ticks / self.decision_ticks)
-        self.w = float(cfg.reward.w)
-        self.effort_scale = float(cfg.reward.effort_scale)
-        self.jerk_scale = float(cfg.reward.jerk_scale)
+        self.reward = make_reward(cfg)
         self.default_id = float(cfg.id)
         self.default_G_fixed = fixed_gain(cfg)
         self.rng = torch.Generator()
@@ -94,6 +102,11 @@ class CoManipEnv(EnvBase):
             J=Unbounded(shape=shape),
             tick=Unbounded(shape=shape, dtype=torch.int64),
             success=Categorical(2, shape=shape, dtype=torch.bool),
+            episode_effort_scaled=Unbounded(shape=shape),
+            episode_jerk_scaled=Unbounded(shape=shape),
+            episode_cost=Unbounded(shape=shape),
+            episode_return=Unbounded(shape=shape),
+            episode_chunks=Unbounded(shape=shape, dtype=torch.int64),
             shape=torch.Size([n]),
         )
         self.action_spec = Categorical(len(self.multipliers), shape=shape)
@@ -119,9 +132,14 @@ class CoManipEnv(EnvBase):
                 "G_fixed": torch.full((n,), self.default_G_fixed),
                 "tick": torch.zeros(n, dtype=torch.long),
                 "human": self.human.initial_state(n),
+                "shield": self.shield.initial_state(n),
+                "faults": self.faults.initial_state(n),
+                "F_sensed": z.clone(), "v_sensed": z.clone(),
                 "subject": torch.zeros(n, dtype=torch.long),
                 "fitts_id": torch.full((n,), self.default_id),
                 "effort": z.clone(), "jerk": z.clone(),
+                "effort_scaled": z.clone(), "jerk_scaled": z.clone(),
+                "chunks": torch.zeros(n, dtype=torch.long),
                 "done": torch.zeros(n, dtype=torch.bool),
                 "success": torch.zeros(n, dtype=torch.bool),
             },
@@ -166,8 +184,9 @@ class CoManipEnv(EnvBase):
         sim["fitts_id"][mask] = fitts_id
         sim["G_fixed"][mask] = G_fixed
         sim["G_H"][mask] = G_H0
-        for key in ("x", "v", "a", "F_h", "F_r", "K_HII", "I", "effort", "jerk"):
-            sim[key][mask] = 0.0
+        for key in ("x", "v", "a", "F_h", "F_r", "K_HII", "I", "effort", "jerk", "effort_scaled",
+                    "jerk_scaled", "chunks", "F_sensed", "v_sensed"):  # fmt: skip
+            sim[key][mask] = 0
         sim["intent_probs"][mask] = 1.0 / 3.0
         sim["intent_window"][mask] = 0.0
         sim["multiplier"][mask] = 1.0
@@ -177,6 +196,8 @@ class CoManipEnv(EnvBase):
         self.plant.reset_state(self.plant_state, mask)
         self.task.reset_state(self.task_state, mask, zone_width(self.task.D, fitts_id))
         self.human.reset(sim["human"], mask, subject, fitts_id, G_H0, self.rng)
+        self.shield.reset(sim["shield"], mask, G_H0)
+        self.faults.reset(sim["faults"], mask, self.rng)
         self.jerk_meter.reset(mask)
         self.chunk[mask] = 0.0
         self.chunk[mask, :, 2] = G_H0[:, None]
@@ -184,7 +205,7 @@ class CoManipEnv(EnvBase):
             for buf in self.traces.values():
                 buf[mask] = 0.0
         zeros = torch.zeros(n)
-        out = self._output(zeros, zeros, mask_done=sim["done"])
+        out = self._output(zeros, mask_done=sim["done"])
         del out["reward"]  # TorchRL: no reward at reset
         return out
 
@@ -193,6 +214,7 @@ class CoManipEnv(EnvBase):
         sim = self.sim
         action = tensordict["action"].reshape(self.n).long()
         sim["multiplier"] = self.multipliers[action]
+        counted = (~sim["done"]).float()  # a finished episode's chunks cost nothing
         P = torch.zeros(self.n)
         J = torch.zeros(self.n)
         for j in range(self.decision_ticks):
@@ -203,24 +225,34 @@ class CoManipEnv(EnvBase):
             a = active.float()
             P += dP * a
             J += dJ * a
-            self.chunk[:, j, 0] = sim["v"]
-            self.chunk[:, j, 1] = sim["F_h"]
+            self.chunk[:, j, 0] = sim["v_sensed"]  # the agent sees what the sensors say
+            self.chunk[:, j, 1] = sim["F_sensed"]
             self.chunk[:, j, 2] = sim["G_H"]
             self.chunk[:, j, 3] = sim["K_HII"]
         sim["effort"] += P
         sim["jerk"] += J
-        return self._output(P, J, mask_done=sim["done"])
+        Ps, Js = self.reward.scaled(P, J)
+        sim["effort_scaled"] += Ps * counted
+        sim["jerk_scaled"] += Js * counted
+        sim["chunks"] += counted.long()
+        cost = (self.reward.w * Ps + (1.0 - self.reward.w) * Js) * counted
+        out = self._output(-cost, mask_done=sim["done"])
+        out["P"], out["J"] = P, J
+        return out
 
     def _tick(self, active: torch.Tensor) -> None:
         sim = self.sim
         self.intent(sim)
         self.schedule(sim)
+        sim["G_H"], stop = self.shield(sim["shield"], sim["G_H"], sim["F_sensed"], sim["v_sensed"])
         self.human(sim, gen=self.rng)
-        x, v, a = self.plant.step(self.plant_state, sim["F_h"], sim["G_H"])
+        x, v, a = self.plant.step(self.plant_state, sim["F_h"], sim["G_H"], stop=stop,
+                                  v_max=self.v_saturation)  # fmt: skip
         sim["x"], sim["v"], sim["a"] = x, v, a
         sim["F_r"] = self.plant.robot_force(sim["F_h"], v, a)
+        sim["F_sensed"], sim["v_sensed"] = self.faults(sim["faults"], sim["F_h"], v, self.rng)
         if self.needs_window:  # the estimator sees (v, F_h) up to the last completed tick
-            latest = torch.stack((v, sim["F_h"]), -1)[:, None]
+            latest = torch.stack((sim["v_sensed"], sim["F_sensed"]), -1)[:, None]
             sim["intent_window"] = torch.cat((sim["intent_window"][:, 1:], latest), 1)
         tick = sim["tick"]
         success, truncated = self.task.update(self.task_state, x, tick, active)
@@ -234,11 +266,13 @@ class CoManipEnv(EnvBase):
         sim["success"] |= success & active
         sim["done"] |= (success | truncated) & active
 
-    def _output(self, P: torch.Tensor, J: torch.Tensor, mask_done: torch.Tensor) -> TensorDict:
+    def _output(self, reward: torch.Tensor, mask_done: torch.Tensor) -> TensorDict:
         sim = self.sim
         obs = self.chunk[:, -self.obs_ticks :, :].reshape(self.n, -1).clone()
-        reward = -(self.w * P / self.effort_scale + (1.0 - self.w) * J / self.jerk_scale)
         success = sim["success"].clone()
+        chunks = sim["chunks"].clamp_min(1).float()
+        Ps, Js = sim["effort_scaled"] / chunks, sim["jerk_scaled"] / chunks
+        w = self.reward.w
         truncated = mask_done & ~success
         return TensorDict(
             {
@@ -246,10 +280,15 @@ class CoManipEnv(EnvBase):
                 "G_H": sim["G_H"].clone(),
                 "K_HII": sim["K_HII"].clone(),
                 "d2t": self.task.d2t(sim["x"]),
-                "P": P,
-                "J": J,
+                "P": torch.zeros(self.n),
+                "J": torch.zeros(self.n),
                 "tick": sim["tick"].clone(),
                 "success": success,
+                "episode_effort_scaled": Ps,
+                "episode_jerk_scaled": Js,
+                "episode_cost": w * Ps + (1.0 - w) * Js,
+                "episode_return": -(w * sim["effort_scaled"] + (1.0 - w) * sim["jerk_scaled"]),
+                "episode_chunks": sim["chunks"].clone(),
                 "reward": reward[:, None],
                 "done": mask_done.clone()[:, None],
                 "terminated": (mask_done & success)[:, None],
@@ -272,6 +311,9 @@ class CoManipEnv(EnvBase):
             "overshoots": ts["overshoots"].clone(),
             "effort": self.sim["effort"].clone(),
             "jerk": self.sim["jerk"].clone(),
+            "shield_clips": self.sim["shield", "clips"].clone(),
+            "shield_faults": self.sim["shield", "faults"].clone(),
+            "shield_stops": self.sim["shield", "stops"].clone(),
         }
 
     def trace_arrays(self) -> dict[str, torch.Tensor]:

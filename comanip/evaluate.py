@@ -24,6 +24,8 @@ log = logging.getLogger(__name__)
 def run(cfg: DictConfig, run_dir: Path) -> list[dict]:
     validate(cfg)
     seed_everything(int(cfg.seed))
+    if cfg.eval.controllers:  # a grid of cells: controllers x ids x people x fault levels
+        return run_comparison(cfg, run_dir)
     rows, per_episode, eps = evaluate_config(cfg)
     write_outputs(run_dir, rows, per_episode, eps if cfg.eval.traces else None)
     logger = make_logger(cfg, run_dir, exp_name=f"evaluate_{controller_name(cfg)}_id{cfg.id}")
@@ -33,6 +35,30 @@ def run(cfg: DictConfig, run_dir: Path) -> list[dict]:
     print(format_table(rows))
     log.info("wrote %s", run_dir / "metrics.json")
     return rows
+
+
+def run_comparison(cfg: DictConfig, run_dir: Path) -> list[dict]:
+    from comanip.comparison import run_grid, write_grid
+
+    result = run_grid(cfg, run_dir, say=log.info)
+    out = write_grid(run_dir, result, cfg)
+    logger = make_logger(cfg, run_dir, exp_name="evaluate_grid")
+    for step, row in enumerate(out["rows"]):
+        log_row(logger, "eval", row, step=step)
+    close_logger(logger)
+    cols = ("cost", "effort", "jerk", "success_rate")
+    for r in out["rows"]:
+        print(
+            f"{r['controller']:<10} {r['human']:<10} ID {r['id']} faults {r['fault_level']:<4} "
+            f"seed {r['train_seed'] or '-':<4} " + "  ".join(f"{k} {r[k]:.4g}" for k in cols)
+        )
+    for c in out["claims"]:
+        print(
+            f"{'reproduced' if c['reproduced'] else 'NOT reproduced'}: {c['human']}, ID "
+            f"{c['id']}: {c['claim']} ({c['detail']})"
+        )
+    log.info("wrote %s", run_dir / "report.md")
+    return out["rows"]
 
 
 @hydra.main(config_path="conf", config_name="config", version_base="1.3")

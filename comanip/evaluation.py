@@ -22,10 +22,12 @@ from tqdm.auto import tqdm
 
 from comanip.agents import controller_name, make_policy
 from comanip.env import TRACE_KEYS, make_env
-from comanip.metrics import METRICS, episode_metrics, gain_shape, summarize
+from comanip.metrics import METRICS, SCALED, episode_metrics, gain_shape, summarize
+from comanip.pareto import chunk_measures, make_reward
 from comanip.utils import atomic_write, write_json
 
 ROW_KEYS = ("controller", "human", "id", "episodes")
+SHIELD = ("shield_clips", "shield_faults", "shield_stops")  # interventions per episode
 
 
 @dataclass
@@ -116,6 +118,8 @@ def measure(cfg: DictConfig, eps: Episodes) -> list[dict[str, float]]:
     """Per-episode metrics (DESIGN.md section 6) from recorded traces."""
     dt = float(cfg.plant.dt)
     hold_ticks = int(round(cfg.task.hold_time / dt))
+    reward = make_reward(cfg)
+    chunk, cutoff = int(cfg.env.decision_ticks), float(cfg.env.jerk_cutoff)
     out = []
     for i in range(eps.count):
         m = episode_metrics(
@@ -134,6 +138,14 @@ def measure(cfg: DictConfig, eps: Episodes) -> list[dict[str, float]]:
             G_max=float(cfg.plant.G_max),
         )  # fmt: skip
         m["gain_shape"] = float(shape["all"])
+        # the reward's view: mean over the episode's decision chunks of scaled effort and jerk
+        P, J = chunk_measures(eps.trace(i, "v"), eps.trace(i, "F_h"), dt, cutoff, chunk)
+        Ps, Js = reward.scaled(P, J)
+        m["effort_scaled"], m["jerk_scaled"] = float(np.mean(Ps)), float(np.mean(Js))
+        m["cost"] = reward.w * m["effort_scaled"] + (1.0 - reward.w) * m["jerk_scaled"]
+        for key in ("shield_clips", "shield_faults", "shield_stops"):
+            if key in eps.info:
+                m[key] = float(eps.info[key][i])
         m["subject"] = int(eps.info["subject"][i])
         m["id"] = int(round(float(eps.info["fitts_id"][i])))
         out.append(m)
@@ -144,7 +156,7 @@ def summary_row(
     controller: str, human: str, fitts_id: int, episodes: list[dict[str, float]], confidence: float
 ) -> dict[str, float | str | int]:
     row: dict[str, float | str | int] = {"controller": controller, "human": human, "id": fitts_id}
-    row.update(summarize(episodes, confidence, metrics=(*METRICS, "gain_shape")))
+    row.update(summarize(episodes, confidence, metrics=(*METRICS, *SCALED, "gain_shape", *SHIELD)))
     return row
 
 
@@ -200,8 +212,8 @@ def write_outputs(
     write_json(run_dir / "metrics.json", {"rows": rows})
     atomic_write(run_dir / "metrics.csv", lambda p: p.write_text(csv_text(rows)))
     if per_episode:
-        cols = ["controller", "human", "id", "subject", *METRICS, "gain_shape", "peak_force",
-                "peak_speed"]  # fmt: skip
+        cols = ["controller", "human", "id", "subject", *METRICS, *SCALED, "gain_shape",
+                *SHIELD, "peak_force", "peak_speed"]  # fmt: skip
         atomic_write(run_dir / "episodes.csv", lambda p: p.write_text(csv_text(per_episode, cols)))
     if eps is not None:
         arrays = {f"trace_{k}": eps.traces[k].astype(np.float32) for k in TRACE_KEYS}
@@ -209,7 +221,8 @@ def write_outputs(
         atomic_write(run_dir / "traces.npz", lambda p: np.savez_compressed(p.open("wb"), **arrays))
 
 
-def format_table(rows: list[dict], metrics: Iterable[str] = METRICS, tag: str = "ci95") -> str:
+def format_table(rows: list[dict], metrics: Iterable[str] = (*METRICS, "cost"),
+                 tag: str = "ci95") -> str:  # fmt: skip
     """Plain text table of means with the half-widths of their intervals."""
     names = ["success_rate" if m == "success" else m for m in metrics]
     header = ["controller", "human", "id", "n", *names]

@@ -183,7 +183,8 @@ def fit_model(
 
 
 # --------------------------------------------------------------------------- closed loop
-def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: float):
+def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: float,
+                 velocity_weight: float = 0.0):  # fmt: skip
     """Free-running loss: the person drives the (differentiable) plant from rest at each
     trial's gain; the simulated cart must follow the recorded one and stay where it parked.
 
@@ -193,6 +194,7 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
     B = len(seqs)
     T = max(len(s) for s in seqs) + extend
     x_rec = torch.zeros(B, T)
+    v_rec = torch.zeros(B, T)  # zero after the trial: parked
     F_rec = torch.zeros(B, T)
     mask_x = torch.zeros(B, T)
     mask_F = torch.zeros(B, T)
@@ -203,6 +205,7 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
         x_rec[b, :n] = D - s[:, 3]
         x_rec[b, n:] = D - s[-1, 3]  # parked: it stays there
         F_rec[b, :n] = s[:, 0]
+        v_rec[b, :n] = s[:, 1]
         mask_x[b, : n + extend] = 1.0
         mask_F[b, :n] = 1.0
     fitts_id = torch.tensor(ids, dtype=torch.float32)
@@ -216,18 +219,22 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
     F = torch.zeros(B)
     x = torch.zeros(B)
     v = torch.zeros(B)
-    xs, Fs = [], []
+    xs, vs, Fs = [], [], []
     for _ in range(T):
         d2t = D - x
         latest = torch.stack((F, v, G, d2t), -1)
         F, win, h, c = step(model, win, h, c, latest, d2t, fitts_id, None, None)
         x, v, _ = plant.step(state, F, G)
         xs.append(x)
+        vs.append(v)
         Fs.append(F)
-    xs, Fs = torch.stack(xs, 1), torch.stack(Fs, 1)
+    xs, vs, Fs = torch.stack(xs, 1), torch.stack(vs, 1), torch.stack(Fs, 1)
     ex = ((xs - x_rec) / 0.01) ** 2  # in centimetres
+    ev = ((vs - v_rec) / 0.1) ** 2  # a slow creep is cheap in position, not in velocity
     eF = ((Fs - F_rec) / model.std[0]) ** 2
-    return (ex * mask_x).sum() / mask_x.sum() + force_weight * (eF * mask_F).sum() / mask_F.sum()
+    return ((ex + velocity_weight * ev) * mask_x).sum() / mask_x.sum() + force_weight * (
+        eF * mask_F
+    ).sum() / mask_F.sum()
 
 
 def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True) -> list[dict]:
@@ -250,7 +257,8 @@ def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True)
         for b in torch.randperm(len(batches), generator=gen).tolist():
             idx = batches[b]
             loss = rollout_loss(model, plant, [seqs[i] for i in idx], [ids[i] for i in idx],
-                                int(h.window), extend, float(h.rollout_force_weight))  # fmt: skip
+                                int(h.window), extend, float(h.rollout_force_weight),
+                                float(h.rollout_velocity_weight))  # fmt: skip
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)

@@ -17,6 +17,7 @@ import torch
 from scipy import signal, stats
 
 METRICS = ("success", "effort", "jerk", "F_ave", "v_ave", "movement_time", "overshoot")
+SCALED = ("effort_scaled", "jerk_scaled", "cost")  # through the reward's Pareto scalers
 ONSET_FRACTION = 0.02  # t_i: v first exceeds 2 % of the trial's peak velocity
 
 

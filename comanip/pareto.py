@@ -10,7 +10,10 @@ to put the most winners on the front (the thesis found w = 0.65 with 8 of 11 on 
 
 from __future__ import annotations
 
+import hashlib
+import json
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import hydra
@@ -18,7 +21,7 @@ import numpy as np
 import torch
 
 from comanip.config import validate
-from comanip.data import TrialStore, resolve_store
+from comanip.data import DataError, TrialStore, resolve_store
 from comanip.metrics import lowpass_alpha
 from comanip.utils import run_command, write_json
 
@@ -142,6 +145,76 @@ def choose_w(store: TrialStore, scalers: Scalers, per_trial: dict, grid: list[fl
         "winners_on_front": best["on_front"],
         "groups": len(groups),
     }
+
+
+# --------------------------------------------------------------------------- the reward
+@dataclass
+class Reward:
+    """Per-chunk cost w P_s + (1 - w) J_s with P_s, J_s scaled to [0, 1] (the env's reward is
+    its negative). Without scalers (``reward.scalers=none``) P and J are divided by fixed
+    scales instead."""
+
+    w: float
+    scalers: Scalers | None
+    effort_scale: float = 1.0
+    jerk_scale: float = 1.0
+
+    def scaled(self, P, J):
+        if self.scalers is None:
+            return P / self.effort_scale, J / self.jerk_scale
+        return self.scalers.effort(P), self.scalers.jerk(J)
+
+    def cost(self, P, J):
+        Ps, Js = self.scaled(P, J)
+        return self.w * Ps + (1.0 - self.w) * Js
+
+
+def settings(cfg) -> dict:
+    """What the analysis depends on besides the data (its cache key)."""
+    pc = cfg.pareto
+    return {"w_step": float(pc.w_step), "group_by": list(pc.group_by),
+            "n_quantiles": int(pc.n_quantiles), "chunk": int(cfg.env.decision_ticks),
+            "jerk_cutoff": float(cfg.env.jerk_cutoff)}  # fmt: skip
+
+
+def cache_path(cfg, data_hash: str) -> Path:
+    text = json.dumps({"data": data_hash, **settings(cfg)}, sort_keys=True)
+    key = hashlib.sha256(text.encode()).hexdigest()[:16]
+    return Path(cfg.paths.cache) / "pareto" / f"pareto-{key}.json"
+
+
+def resolve_analysis(cfg, say=print) -> Path:
+    """The pareto.json ``reward.scalers`` names; ``auto``: the cache, analysing the config's
+    store on first use (and saying so)."""
+    from comanip.checkpoints import resolve_artifact
+
+    def fit(cfg, store, path):
+        write_json(path, analyze(cfg, store))
+
+    path = resolve_artifact(cfg, cfg.reward.scalers, cache_path, fit, "Pareto analysis", say)
+    if not path.is_file():
+        raise DataError(f"reward.scalers: no Pareto analysis at {path}")
+    return path
+
+
+@lru_cache(maxsize=16)
+def _read(path: str, mtime: float) -> dict:
+    try:
+        result = json.loads(Path(path).read_text())
+        return {"scalers": Scalers.from_dict(result["scalers"]), "w": float(result["w"])}
+    except (ValueError, KeyError, TypeError) as err:
+        raise DataError(f"reward.scalers: {path} is not a pareto.json ({err})") from None
+
+
+def make_reward(cfg, say=print) -> Reward:
+    """The reward ``cfg.reward`` describes (resolving the Pareto analysis when it needs one)."""
+    r = cfg.reward
+    if r.scalers == "none":
+        return Reward(float(r.w), None, float(r.effort_scale), float(r.jerk_scale))
+    path = resolve_analysis(cfg, say=say)
+    found = _read(str(path), path.stat().st_mtime)
+    w = found["w"] if r.w == "auto" else float(r.w)
+    return Reward(w, found["scalers"])
 
 
 # --------------------------------------------------------------------------- the command

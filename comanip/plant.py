@@ -108,15 +108,34 @@ class Plant:
 
     # ------------------------------------------------------------------ dynamics
     def step(
-        self, state: dict[str, torch.Tensor], F_h: torch.Tensor, G_H: torch.Tensor
+        self,
+        state: dict[str, torch.Tensor],
+        F_h: torch.Tensor,
+        G_H: torch.Tensor,
+        stop: torch.Tensor | None = None,
+        v_max: float | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """One tick. Returns (x, v, a) of the cart after the tick and puts the new state into
-        ``state`` (new tensors, no in-place writes, so gradients can flow through rollouts)."""
+        ``state`` (new tensors, no in-place writes, so gradients can flow through rollouts).
+
+        ``stop`` (bool [B]) commands v_ref = 0 and clears the admittance (the shield's
+        velocity stop); ``v_max`` saturates the velocity command (a robot's speed limit)."""
         a_, b_, c_, d_ = self._adm
         u = G_H * F_h
         adm = state["adm"]
         v_ref = c_ * adm[:, 0] + d_ * u
         state["adm"] = a_ * adm + b_ * u[:, None]
+        if stop is not None:
+            v_ref = torch.where(stop, torch.zeros_like(v_ref), v_ref)
+            state["adm"] = torch.where(stop[:, None], torch.zeros_like(adm), state["adm"])
+        if v_max is not None:
+            v_ref = v_ref.clamp(-v_max, v_max)
+        return self.step_robot(state, v_ref)
+
+    def step_robot(
+        self, state: dict[str, torch.Tensor], v_ref: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The robot's velocity loop (with its command delay) for one tick of ``v_ref``."""
         if self.delay_ticks > 0:
             lag = state["lag"]
             v_cmd = lag[:, 0]

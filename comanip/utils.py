@@ -37,10 +37,15 @@ def clean_json(value: Any) -> Any:
 
 
 def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
-    """Write through a temporary file in the same folder, then rename into place."""
+    """Write through a temporary file in the same folder, then rename into place.
+
+    An exception mid-write removes the temporary file; a killed process cannot, so its
+    temporary (named after its pid) is swept by the next write into that folder."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    sweep_stale_temporaries(path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp",
+                               dir=path.parent)  # fmt: skip
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -51,6 +56,29 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
     return path
 
 
+def sweep_stale_temporaries(folder: Path) -> list[Path]:
+    """Remove the temporaries of writers that no longer run (``.NAME.PID.XXXX.tmp``)."""
+    removed = []
+    for tmp in Path(folder).glob(".*.tmp"):
+        parts = tmp.name.split(".")
+        pid = int(parts[-3]) if len(parts) >= 4 and parts[-3].isdigit() else None
+        if pid is None or pid == os.getpid() or _alive(pid):
+            continue
+        tmp.unlink(missing_ok=True)
+        removed.append(tmp)
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def write_json(path: Path, obj: Any) -> Path:
     text = json.dumps(clean_json(obj), indent=2, sort_keys=False) + "\n"
     return atomic_write(path, lambda p: p.write_text(text))
@@ -58,15 +86,45 @@ def write_json(path: Path, obj: Any) -> Path:
 
 def run_command(run: Callable[..., Any], cfg) -> Any:
     """Body of every ``python -m comanip.<command>``: run into the Hydra run dir; a user error
-    (bad config value, bad data, bad checkpoint) prints one clear line and exits with 2."""
+    (bad config value, bad data, bad checkpoint) prints one clear line and exits with 2.
+
+    A wandb key given as ``logger.api_key`` moves into the environment before anything runs
+    and is scrubbed from the config and from what Hydra wrote into the run dir."""
     from hydra.core.hydra_config import HydraConfig
 
     from comanip.checkpoints import CheckpointError
     from comanip.config import ConfigError
     from comanip.data import DataError
 
+    hydra_cfg = HydraConfig.get()
+    run_dir = Path(hydra_cfg.runtime.output_dir)
+    cfg = take_secrets(cfg, [run_dir, Path(hydra_cfg.sweep.dir)])
     try:
-        return run(cfg, Path(HydraConfig.get().runtime.output_dir))
+        return run(cfg, run_dir)
     except (ConfigError, DataError, CheckpointError) as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
+
+
+REDACTED = "<redacted>"
+
+
+def take_secrets(cfg, folders: list[Path]):
+    """Move ``logger.api_key`` into ``WANDB_API_KEY``, redact it in ``cfg`` and in the YAML
+    files Hydra wrote under ``folders`` (``.hydra/``, ``multirun.yaml``)."""
+    from omegaconf import OmegaConf, open_dict
+
+    key = OmegaConf.select(cfg, "logger.api_key")
+    if not key or key == REDACTED:
+        return cfg
+    os.environ["WANDB_API_KEY"] = str(key)
+    sys.argv[:] = [a.replace(str(key), REDACTED) for a in sys.argv]  # wandb records argv
+    with open_dict(cfg):
+        cfg.logger.api_key = REDACTED
+    for folder in folders:
+        files = [*folder.glob(".hydra/*.yaml"), *folder.glob("multirun.yaml")]
+        for f in files if folder.is_dir() else []:
+            text = f.read_text()
+            if str(key) in text:
+                atomic_write(f, lambda p, t=text: p.write_text(t.replace(str(key), REDACTED)))
+    return cfg

@@ -2,11 +2,18 @@
 
 from __future__ import annotations
 
+import os
+import tempfile
+
 import pytest
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
 from comanip import CONF_DIR
+
+# artifacts the tests build on demand (the default trial store, the Pareto scalers) go into a
+# cache of this session, shared with the commands tests run in subprocesses
+os.environ.setdefault("COMANIP_CACHE", tempfile.mkdtemp(prefix="comanip-test-cache-"))
 
 
 @pytest.fixture

@@ -14,7 +14,12 @@ from comanip.env import make_env
 GROUPS = sorted(p.name for p in CONF_DIR.iterdir() if p.is_dir())
 OPTIONS = [(g, f.stem) for g in GROUPS for f in sorted((CONF_DIR / g).glob("*.yaml"))]
 # options that need a value the user must give
-REQUIRED = {("source", "csv"): ["source.path=recorded_trials"]}
+REQUIRED = {
+    ("source", "csv"): ["source.path=recorded_trials", "reward.scalers=none"],  # no store here
+    ("source", "store"): ["reward.scalers=none"],
+    ("robot", "ur_rtde"): ["robot.host=10.0.0.2"],
+    ("sensor", "netft"): ["sensor.host=10.0.0.3"],
+}
 
 
 def test_required_groups_exist():
@@ -38,14 +43,38 @@ def test_every_option_composes_and_instantiates(
 ):
     # trained artifacts come from checkpoints here, not from fitting them in the cache
     extra = [*REQUIRED.get((group, option), []), f"intent.checkpoint={intent_checkpoint}"]
-    if (group, option) == ("human", "cvae"):
-        extra.append(f"human.checkpoint={human_checkpoint}")
     cfg = compose_cfg([f"{group}={option}", *extra])
+    if cfg.human.kind == "cvae":  # an option that brings the learned person (cvae, ddqn, ...)
+        cfg = compose_cfg([f"{group}={option}", *extra, f"human.checkpoint={human_checkpoint}"])
     obj = validate(cfg)
     assert isinstance(obj, Config)
     env = make_env(cfg, batch_size=2)
     td = env.reset()
     assert td["obs"].shape == (2, cfg.env.obs_ticks * 4)
+
+
+OTHERS = [(g, o) for g, o in OPTIONS if g != "agent"]
+
+
+@pytest.mark.parametrize(("group", "option"), OTHERS, ids=[f"{g}={o}" for g, o in OTHERS])
+def test_ddqn_composes_with_every_other_option(group, option):
+    """agent=ddqn brings the ANN estimator and the learned person; any other group's option
+    (and an explicit person) still composes and validates with it."""
+    cfg = comanip.compose(["agent=ddqn", f"{group}={option}", *REQUIRED.get((group, option), [])])
+    obj = validate(cfg)
+    assert obj.agent.kind == "ddqn"
+    if group in ("human", "intent"):  # the command line wins over the agent's choice
+        assert cfg[group].kind == option
+    elif group != "experiment":
+        assert cfg.human.kind == "cvae" and cfg.intent.kind == "ann"
+
+
+def test_reward_w_auto_and_scalers():
+    assert validate(comanip.compose(["reward.w=auto"])).reward.w == "auto"
+    with pytest.raises(ConfigError, match="reward.w"):
+        comanip.compose(["reward.w=auto", "reward.scalers=none"])
+    with pytest.raises(ConfigError, match="reward.w"):
+        comanip.compose(["reward.w=often"])
 
 
 @pytest.mark.parametrize("group", sorted(SCHEMAS))
@@ -75,6 +104,10 @@ def test_top_level_id_and_seed(compose_cfg):
         ("plant.G_nom=2.68", "plant.G_min"),  # G_nom >= G_max breaks the ordering
         ("plant.K=-0.01", "plant.K"),
         ("reward.w=1.5", "reward.w"),
+        ("agent=ddqn agent.gamma=1.0", "agent.gamma"),
+        ("agent=ddqn agent.eps_end=0.5 agent.eps_init=0.2", "agent.eps_end"),
+        ("agent=ddqn agent.batch_size=100000", "agent.batch_size"),
+        ("train.eval_every=-1", "train.eval_every"),
         ("eval.episodes=0", "eval.episodes"),
         ("env.obs_ticks=50", "env.obs_ticks"),
         ("panel.force_limit=[80,60]", "panel.force_limit"),
@@ -82,7 +115,7 @@ def test_top_level_id_and_seed(compose_cfg):
 )
 def test_invalid_values_fail_with_key(override, key):
     with pytest.raises(ConfigError) as err:
-        comanip.compose([override])
+        comanip.compose(override.split())
     assert err.value.key == key
     assert str(err.value).startswith(f"{key}:")
 

@@ -23,7 +23,7 @@ from comanip.fit_human import batch_tensors
 
 def model(seed: int = 0) -> CVAE:
     torch.manual_seed(seed)
-    m = CVAE(40, [8, 16], 5, 8, 32, condition_on_id=True)
+    m = CVAE(40, [8, 16], 5, 8, 32, condition_on_id=True, condition_on_gain=True)
     m.mean.copy_(torch.tensor([10.0, 0.1, 1.0, 0.2]))
     m.std.copy_(torch.tensor([15.0, 0.1, 0.8, 0.15]))
     return m.eval()
@@ -46,7 +46,7 @@ def test_module_family_shapes():
     encoder_module(m)(td)
     assert td["mu"].shape == (5, 7, 8) and td["logvar"].shape == (5, 7, 8)
     td["z"] = td["mu"]
-    td["condition"] = torch.randn(5, 7, 2)
+    td["condition"] = torch.randn(5, 7, 3)  # d2t, ID, gain
     decoder_module(m)(td)
     assert td["F_h_next"].shape == (5, 7)
 

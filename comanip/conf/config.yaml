@@ -9,6 +9,10 @@ defaults:
   - schedule: sigmoid
   - env: decisions
   - agent: fixed_nom
+  - safety: shield
+  - faults: none
+  - robot: sim
+  - sensor: sim
   - eval: default
   - logger: csv
   - paths: default
@@ -25,7 +29,9 @@ hydra:
     chdir: false
     config:
       override_dirname:
-        exclude_keys: [seed]
+        # sweep folders are named by what varies; paths would nest folders, seed has its own
+        exclude_keys: [seed, intent.checkpoint, human.checkpoint, agent.checkpoint, data.store,
+                       reward.scalers, train.resume, paths.cache, logger.api_key]
   run:
     dir: outputs/${hydra.job.name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweep:

@@ -1,0 +1,500 @@
+"""A grid of evaluations in one run: controllers x IDs x people x fault levels (x the training
+seeds of the learned agent), with bootstrap intervals, the thesis' figures and a report.
+
+``python -m comanip.evaluate`` runs a grid whenever ``eval.controllers`` is set, e.g.
+``experiment=thesis_comparison`` (Fig. 4.7, 4.8, 5.1 and ``report.md``) or
+``experiment=robustness`` (cost and success against the fault level).
+
+Every cell is evaluated on the same episode seeds (``seed + eval.seed_offset``, never used in
+training), so controllers are compared episode by episode. The artifacts (intent estimator,
+learned person, reward scalers) are resolved once from the config and shared by every cell;
+the DDQN agent of each (ID, training seed) is trained against the learned person on demand
+(the cache) unless ``agent.checkpoint`` names one (``{id}`` and ``{seed}`` are filled in).
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from omegaconf import DictConfig, OmegaConf  # noqa: E402
+from tqdm.auto import tqdm  # noqa: E402
+
+from comanip.analysis import PROFILE_POINTS, normalized_profile  # noqa: E402
+from comanip.config import (  # noqa: E402
+    AnnAgentConfig,
+    CVAEHumanConfig,
+    DDQNAgentConfig,
+    FaultsConfig,
+    FixedAgentConfig,
+    ParametricHumanConfig,
+    derive,
+)
+from comanip.evaluation import csv_text, measure, run_episodes  # noqa: E402
+from comanip.metrics import METRICS, SCALED  # noqa: E402
+from comanip.task import zone_width  # noqa: E402
+from comanip.utils import atomic_write, write_json  # noqa: E402
+
+log = logging.getLogger(__name__)
+ORDER = ("fixed_min", "fixed_nom", "fixed_max", "ann", "ddqn")
+COLORS = {"fixed_min": "tab:blue", "fixed_nom": "tab:green", "fixed_max": "tab:red",
+          "ann": "tab:purple", "ddqn": "black"}  # fmt: skip
+SUMMARY = ("success", "effort", "jerk", "F_ave", "v_ave", "movement_time", "overshoot",
+           *SCALED, "shield_clips", "shield_faults")  # fmt: skip
+
+
+# --------------------------------------------------------------------------- cells
+def artifacts(cfg: DictConfig, say=print) -> dict[str, str]:
+    """Explicit paths of what every cell shares, resolved (built if needed) once."""
+    from comanip.cvae import resolve_human_checkpoint
+    from comanip.intent import resolve_intent_checkpoint
+    from comanip.pareto import resolve_analysis
+
+    cvae = cfg.human if cfg.human.kind == "cvae" else OmegaConf.structured(CVAEHumanConfig())
+    base = derive(cfg, human=cvae, intent=_ann_intent(cfg))
+    out = {"pareto": str(resolve_analysis(base, say=say))}
+    if "ann" in cfg.eval.controllers or "ddqn" in cfg.eval.controllers:
+        out["intent"] = str(resolve_intent_checkpoint(base, say=say))
+    trains = "ddqn" in cfg.eval.controllers and (
+        cfg.agent.kind != "ddqn" or cfg.agent.checkpoint in ("auto", "none")
+    )  # the learned agent is trained against the learned person
+    if "cvae" in cfg.eval.humans or trains:
+        out["human"] = str(resolve_human_checkpoint(base, say=say))
+    return out
+
+
+def _ann_intent(cfg) -> DictConfig:
+    """The configured estimator's settings (and checkpoint), switched on."""
+    intent = cfg.intent.copy()
+    intent.kind = "ann"
+    return intent
+
+
+def _human(cfg, name: str, arts: dict):
+    if name == "cvae":
+        h = cfg.human if cfg.human.kind == "cvae" else OmegaConf.structured(CVAEHumanConfig())
+        h = h.copy()
+        h.checkpoint = arts["human"]
+        return h, cfg.panel
+    panel = cfg.panel.copy()
+    if name == "heldout":
+        panel.seed = int(cfg.panel.seed) + int(cfg.fidelity.heldout_offset)
+    h = (
+        cfg.human
+        if cfg.human.kind == "parametric"
+        else OmegaConf.structured(ParametricHumanConfig())
+    )
+    return h, panel
+
+
+def _agent(cfg, controller: str, fid: int, train_seed: int):
+    if controller.startswith("fixed_"):
+        return FixedAgentConfig(gain=controller[6:])
+    if controller == "ann":
+        return AnnAgentConfig()
+    a = OmegaConf.to_container(cfg.agent) if cfg.agent.kind == "ddqn" else {}
+    a = {**OmegaConf.to_container(OmegaConf.structured(DDQNAgentConfig())), **a}
+    ckpt = str(a.get("checkpoint", "auto"))
+    a["checkpoint"] = "auto" if ckpt == "none" else ckpt.format(id=fid, seed=train_seed)
+    return OmegaConf.merge(OmegaConf.structured(DDQNAgentConfig), a)
+
+
+def cell_config(cfg, arts, controller: str, human: str, fid: int, level: float,
+                train_seed: int) -> DictConfig:  # fmt: skip
+    h, panel = _human(cfg, human, arts)
+    intent = _ann_intent(cfg)
+    intent.checkpoint = arts.get("intent", "auto")
+    reward = cfg.reward.copy()
+    reward.scalers = arts["pareto"]
+    faults = cfg.faults.copy()
+    faults.level = float(level)
+    return derive(cfg, agent=_agent(cfg, controller, fid, train_seed), human=h, panel=panel,
+                  id=int(fid), intent=intent, reward=reward, faults=faults)  # fmt: skip
+
+
+def training_config(cell: DictConfig, arts: dict, train_seed: int) -> DictConfig:
+    """The agent of a cell is trained against the learned person, without faults."""
+    h = OmegaConf.structured(CVAEHumanConfig())
+    h.checkpoint = arts["human"]
+    return derive(cell, human=h, seed=int(train_seed), faults=FaultsConfig())
+
+
+# --------------------------------------------------------------------------- the grid
+def grid(cfg: DictConfig) -> list[tuple]:
+    e = cfg.eval
+    ids = list(e.ids) or [int(cfg.id)]
+    humans = list(e.humans) or [str(cfg.human.kind)]
+    f = cfg.faults
+    active = any(float(f[k]) > 0 for k in ("force_noise", "force_bias", "delay", "drop",
+                                            "velocity_noise", "v_saturation"))  # fmt: skip
+    levels = list(e.fault_levels) or [float(f.level) if active else 0.0]
+    cells = []
+    for human in humans:
+        for fid in ids:
+            for level in levels:
+                for c in [c for c in ORDER if c in e.controllers]:
+                    for s in list(e.train_seeds) if c == "ddqn" else [None]:
+                        cells.append((c, human, int(fid), float(level), s))
+    return cells
+
+
+def run_grid(cfg: DictConfig, run_dir: Path, say=print) -> dict:
+    """Evaluate every cell; returns {rows, episodes, profiles} and writes the outputs."""
+    from comanip.agents import make_policy, resolve_agent_checkpoint
+
+    run_dir = Path(run_dir)
+    arts = artifacts(cfg, say=say)
+    seed = int(cfg.seed) + int(cfg.eval.seed_offset)
+    episodes, profiles = [], {}
+    cells = grid(cfg)
+    for c, human, fid, level, s in tqdm(cells, desc="cells", disable=None):
+        cell = cell_config(cfg, arts, c, human, fid, level, s if s is not None else 0)
+        policy = None
+        if c == "ddqn":
+            if cell.agent.checkpoint == "auto":
+                path = resolve_agent_checkpoint(training_config(cell, arts, s), say=say)
+                cell.agent.checkpoint = str(path)
+            policy = make_policy(cell)
+        eps = run_episodes(cell, int(cfg.eval.episodes), seed=seed, policy=policy)
+        per = measure(cell, eps)
+        D, W = float(cfg.task.D), zone_width(float(cfg.task.D), fid)
+        key = (c, human, fid, level)
+        for i, m in enumerate(per):
+            m.update(controller=c, human=human, id=fid, fault_level=level,
+                     train_seed=-1 if s is None else int(s), episode=i)  # fmt: skip
+            prof = normalized_profile({k: eps.trace(i, k) for k in ("x", "v", "F_h", "G_H")},
+                                      D, W, keys=("F_h", "v", "G_H"))  # fmt: skip
+            profiles.setdefault(key, []).append(prof)
+        episodes.extend(per)
+    rows = summary_rows(episodes, int(cfg.eval.bootstrap), float(cfg.eval.confidence),
+                        int(cfg.seed))  # fmt: skip
+    return {"rows": rows, "episodes": episodes, "profiles": profiles, "artifacts": arts}
+
+
+# --------------------------------------------------------------------------- statistics
+def bootstrap_ci(values: np.ndarray, seeds: np.ndarray, n: int, confidence: float,
+                 rng: np.random.Generator) -> tuple[float, float]:  # fmt: skip
+    """Percentile interval of the mean, resampling training seeds and then episodes within
+    each (the two sources of variation of a learned controller)."""
+    keep = ~np.isnan(values)
+    values, seeds = values[keep], seeds[keep]
+    if values.size < 2:
+        return float("nan"), float("nan")
+    groups = [values[seeds == s] for s in np.unique(seeds)]
+    k = len(groups)
+    # sums of a resample of each group, drawn independently for every (bootstrap, slot)
+    sums = np.stack([g[rng.integers(g.size, size=(n, k, g.size))].sum(-1) for g in groups])
+    sizes = np.array([g.size for g in groups])
+    picked = rng.integers(k, size=(n, k))  # the training seeds of each bootstrap sample
+    total = sums[picked, np.arange(n)[:, None], np.arange(k)[None, :]].sum(1)
+    means = total / sizes[picked].sum(1)
+    alpha = (1.0 - confidence) / 2.0
+    lo, hi = np.quantile(means, [alpha, 1.0 - alpha])
+    return float(lo), float(hi)
+
+
+def _cells(episodes: list[dict]) -> dict[tuple, list[dict]]:
+    out: dict[tuple, list[dict]] = {}
+    for e in episodes:
+        out.setdefault((e["controller"], e["human"], e["id"], e["fault_level"]), []).append(e)
+    return out
+
+
+def summary_rows(episodes: list[dict], n_boot: int, confidence: float, seed: int) -> list[dict]:
+    """One row per cell with every training seed pooled (``train_seed`` = "all" for the
+    learned agent), plus one row per training seed; intervals by bootstrap."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for (c, human, fid, level), members in _cells(episodes).items():
+        seeds = sorted({e["train_seed"] for e in members})
+        parts = [("all" if c == "ddqn" else "", members)]
+        if c == "ddqn" and len(seeds) > 1:
+            parts += [(str(s), [e for e in members if e["train_seed"] == s]) for s in seeds]
+        for tag, sel in parts:
+            row = {"controller": c, "human": human, "id": fid, "fault_level": level,
+                   "train_seed": tag, "episodes": len(sel)}  # fmt: skip
+            tseeds = np.array([e["train_seed"] for e in sel])
+            for k in SUMMARY:
+                vals = np.array([e.get(k, np.nan) for e in sel], dtype=float)
+                name = "success_rate" if k == "success" else k
+                row[name] = float(np.nanmean(vals)) if np.isfinite(vals).any() else float("nan")
+                lo, hi = bootstrap_ci(vals, tseeds, n_boot, confidence, rng)
+                row[f"{name}_lo"], row[f"{name}_hi"] = lo, hi
+            rows.append(row)
+    return rows
+
+
+def paired(episodes: list[dict], a: str, b: str, key: str, n_boot: int, confidence: float,
+           seed: int) -> list[dict]:  # fmt: skip
+    """Per (human, id, level): mean over episodes of a - b on the same episode seeds (every
+    training seed of ``a`` against the one run of ``b``), with a bootstrap interval."""
+    rng = np.random.default_rng(seed + 1)
+    cells = _cells(episodes)
+    out = []
+    for (c, human, fid, level), members in cells.items():
+        if c != a or (b, human, fid, level) not in cells:
+            continue
+        base = {e["episode"]: e[key] for e in cells[(b, human, fid, level)]}
+        diffs = np.array([e[key] - base[e["episode"]] for e in members], dtype=float)
+        tseeds = np.array([e["train_seed"] for e in members])
+        lo, hi = bootstrap_ci(diffs, tseeds, n_boot, confidence, rng)
+        out.append({"human": human, "id": fid, "fault_level": level, "a": a, "b": b, "key": key,
+                    "mean": float(np.nanmean(diffs)), "lo": lo, "hi": hi,
+                    "pairs": int(np.isfinite(diffs).sum())})  # fmt: skip
+    return out
+
+
+# --------------------------------------------------------------------------- claims
+def claims(rows: list[dict], pairs: list[dict]) -> list[dict]:
+    """The thesis' claims, checked per (human, id) on the pooled rows at fault level 0 (or
+    the lowest level of the grid)."""
+    pooled = [r for r in rows if r["train_seed"] in ("", "all")]
+    level = min(r["fault_level"] for r in pooled)
+    by: dict[tuple, dict[str, dict]] = {}
+    for r in pooled:
+        if r["fault_level"] == level:
+            by.setdefault((r["human"], r["id"]), {})[r["controller"]] = r
+    out = []
+    for (human, fid), cs in sorted(by.items()):
+
+        def line(claim, ok, detail, human=human, fid=fid):
+            out.append({"human": human, "id": fid, "claim": claim, "reproduced": ok,
+                        "detail": detail})  # fmt: skip
+
+        fixed = [c for c in cs if c.startswith("fixed_")]
+        adaptive = [c for c in ("ann", "ddqn") if c in cs]
+        if "ddqn" in cs and len(cs) > 1:
+            best = min(cs, key=lambda c: cs[c]["cost"])
+            line(
+                "ANN+DDQN has the lowest total cost",
+                best == "ddqn",
+                ", ".join(f"{c} {cs[c]['cost']:.4f}" for c in ORDER if c in cs),
+            )
+        if adaptive and fixed:
+            ok = max(cs[c]["effort"] for c in adaptive) < min(cs[c]["effort"] for c in fixed)
+            line(
+                "adaptive controllers need the least effort",
+                ok,
+                ", ".join(f"{c} {cs[c]['effort']:.2f} J" for c in ORDER if c in cs),
+            )
+        if {"fixed_min", "fixed_nom"} <= set(cs) and len(cs) > 2:
+            two = sorted(cs, key=lambda c: cs[c]["jerk"])[:2]
+            line(
+                "fixed min/nom give the least jerk",
+                set(two) == {"fixed_min", "fixed_nom"},
+                ", ".join(f"{c} {cs[c]['jerk']:.3g}" for c in ORDER if c in cs),
+            )
+    for human in sorted({p["human"] for p in pairs}):
+        d = {p["id"]: p for p in pairs if p["human"] == human and p["key"] == "cost"
+             and p["fault_level"] == level}  # fmt: skip
+        if 4 in d and 6 in d:
+            ok = -d[6]["mean"] > -d[4]["mean"]
+            out.append(
+                {
+                    "human": human,
+                    "id": "4 vs 6",
+                    "claim": "the advantage of ANN+DDQN over ANN-only grows at ID 6",
+                    "reproduced": bool(ok),
+                    "detail": f"cost ddqn - ann: ID 4 {d[4]['mean']:+.4f} "
+                    f"[{d[4]['lo']:+.4f}, {d[4]['hi']:+.4f}], ID 6 "
+                    f"{d[6]['mean']:+.4f} [{d[6]['lo']:+.4f}, {d[6]['hi']:+.4f}]",
+                }
+            )
+    return out
+
+
+# --------------------------------------------------------------------------- outputs
+ROW_COLUMNS = ["controller", "human", "id", "fault_level", "train_seed", "episodes"]
+
+
+def write_grid(run_dir: Path, result: dict, cfg: DictConfig) -> dict:
+    run_dir = Path(run_dir)
+    rows, episodes = result["rows"], result["episodes"]
+    n, conf = int(cfg.eval.bootstrap), float(cfg.eval.confidence)
+    pairs = []
+    if "ddqn" in cfg.eval.controllers and "ann" in cfg.eval.controllers:
+        for key in ("cost", "effort_scaled", "jerk_scaled"):
+            pairs += paired(episodes, "ddqn", "ann", key, n, conf, int(cfg.seed))
+    found = claims(rows, pairs)
+    write_json(run_dir / "metrics.json", {"rows": rows, "paired": pairs, "claims": found,
+                                         "artifacts": result["artifacts"]})  # fmt: skip
+    atomic_write(run_dir / "metrics.csv", lambda p: p.write_text(csv_text(rows)))
+    cols = [*ROW_COLUMNS[:5], "episode", "subject", *METRICS, *SCALED, "shield_clips",
+            "shield_faults", "shield_stops"]  # fmt: skip
+    atomic_write(run_dir / "episodes.csv", lambda p: p.write_text(csv_text(episodes, cols)))
+    figures = draw(result, run_dir, cfg)
+    report(run_dir, rows, pairs, found, figures, cfg)
+    return {"rows": rows, "paired": pairs, "claims": found, "figures": figures}
+
+
+def draw(result: dict, run_dir: Path, cfg: DictConfig) -> list[str]:
+    rows, profiles = result["rows"], result["profiles"]
+    levels = sorted({r["fault_level"] for r in rows})
+    out = []
+    if len(levels) > 1:
+        out.append(fig_robustness(rows, run_dir / "fig_robustness.png"))
+    level = levels[0]
+    for human in sorted({r["human"] for r in rows}):
+        pooled = [r for r in rows if r["human"] == human and r["fault_level"] == level
+                  and r["train_seed"] in ("", "all")]  # fmt: skip
+        prof = {k: v for k, v in profiles.items() if k[1] == human and k[3] == level}
+        eps = [e for e in result["episodes"] if e["human"] == human and e["fault_level"] == level]
+        out.append(fig_profiles(prof, eps, run_dir / f"fig4_7_profiles_{human}.png"))
+        out.append(fig_costs(pooled, run_dir / f"fig4_8_costs_{human}.png"))
+        out.append(fig_gains(prof, run_dir / f"fig5_1_gain_{human}.png"))
+    return [Path(p).name for p in out]
+
+
+def _save(fig, path: Path, legend=None) -> Path:
+    if legend is not None:
+        legend.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def _ids(keys) -> list[int]:
+    return sorted({k[2] for k in keys})
+
+
+def fig_profiles(prof: dict, episodes: list[dict], path: Path) -> Path:
+    """Fig. 4.7: force and velocity against normalized time per controller, and box plots of
+    F_ave and v_ave."""
+    ids = _ids(prof)
+    s = np.linspace(0, 1, PROFILE_POINTS)
+    fig, axes = plt.subplots(len(ids), 4, figsize=(17, 3.4 * len(ids)), squeeze=False)
+    for r, fid in enumerate(ids):
+        mine = {k[0]: v for k, v in prof.items() if k[2] == fid}
+        present = [c for c in ORDER if c in mine]
+        for c in present:
+            group = mine[c]
+            for col, key in ((0, "F_h"), (1, "v")):
+                arr = np.array([p[key] for p in group])
+                axes[r, col].plot(s, arr.mean(0), color=COLORS[c], label=c)
+        for col, key, unit in ((0, "F_h", "N"), (1, "v", "m/s")):
+            axes[r, col].set_title(f"ID {fid}: {key} ({unit})")
+            axes[r, col].set_xlabel("normalized time")
+            axes[r, col].grid(alpha=0.3)
+        for col, key in ((2, "F_ave"), (3, "v_ave")):
+            data = [[e[key] for e in episodes if e["controller"] == c and e["id"] == fid
+                     and np.isfinite(e[key])] for c in present]  # fmt: skip
+            axes[r, col].boxplot(data, tick_labels=present)
+            axes[r, col].set_title(f"ID {fid}: {key}")
+            axes[r, col].tick_params(axis="x", labelsize=7)
+            axes[r, col].grid(alpha=0.3, axis="y")
+    return _save(fig, path, legend=axes[0, 0])
+
+
+def fig_costs(rows: list[dict], path: Path) -> Path:
+    """Fig. 4.8: scaled effort, scaled jerk and total cost per controller, 95 % intervals."""
+    ids = sorted({r["id"] for r in rows})
+    keys = ("effort_scaled", "jerk_scaled", "cost")
+    fig, axes = plt.subplots(len(ids), 3, figsize=(13, 3.3 * len(ids)), squeeze=False)
+    for r, fid in enumerate(ids):
+        sel = sorted(
+            [x for x in rows if x["id"] == fid], key=lambda x: ORDER.index(x["controller"])
+        )
+        names = [x["controller"] for x in sel]
+        for col, key in enumerate(keys):
+            mean = np.array([x[key] for x in sel])
+            err = np.array([[m - x[f"{key}_lo"], x[f"{key}_hi"] - m] for m, x in zip(mean, sel,
+                            strict=True)]).T  # fmt: skip
+            axes[r, col].bar(names, mean, yerr=np.nan_to_num(err), capsize=3,
+                             color=[COLORS[n] for n in names])  # fmt: skip
+            axes[r, col].set_title(f"ID {fid}: {key}")
+            axes[r, col].tick_params(axis="x", labelsize=7)
+            axes[r, col].grid(alpha=0.3, axis="y")
+    return _save(fig, path)
+
+
+def fig_gains(prof: dict, path: Path) -> Path:
+    """Fig. 5.1: G_H against normalized time per controller (mean and one-sd band)."""
+    ids = _ids(prof)
+    s = np.linspace(0, 1, PROFILE_POINTS)
+    fig, axes = plt.subplots(1, len(ids), figsize=(6 * len(ids), 3.6), squeeze=False)
+    for col, fid in enumerate(ids):
+        ax = axes[0, col]
+        for (c, _, i, _), group in sorted(prof.items(), key=lambda kv: ORDER.index(kv[0][0])):
+            if i != fid:
+                continue
+            arr = np.array([p["G_H"] for p in group])
+            ax.plot(s, arr.mean(0), color=COLORS[c], label=c)
+            ax.fill_between(s, arr.mean(0) - arr.std(0), arr.mean(0) + arr.std(0),
+                            color=COLORS[c], alpha=0.12)  # fmt: skip
+        ax.set_title(f"ID {fid}: G_H")
+        ax.set_xlabel("normalized time")
+        ax.grid(alpha=0.3)
+    return _save(fig, path, legend=axes[0, 0])
+
+
+def fig_robustness(rows: list[dict], path: Path) -> Path:
+    """Cost and success rate against the fault level, per controller (pooled seeds)."""
+    pooled = [r for r in rows if r["train_seed"] in ("", "all")]
+    groups = sorted({(r["human"], r["id"]) for r in pooled})
+    fig, axes = plt.subplots(len(groups), 2, figsize=(11, 3.4 * len(groups)), squeeze=False)
+    for g, (human, fid) in enumerate(groups):
+        for c in ORDER:
+            sel = sorted([r for r in pooled if r["controller"] == c and r["human"] == human
+                          and r["id"] == fid], key=lambda r: r["fault_level"])  # fmt: skip
+            if not sel:
+                continue
+            x = [r["fault_level"] for r in sel]
+            axes[g, 0].plot(x, [r["cost"] for r in sel], "o-", color=COLORS[c], label=c)
+            axes[g, 1].plot(x, [r["success_rate"] for r in sel], "o-", color=COLORS[c])
+        axes[g, 0].set_title(f"{human}, ID {fid}: cost")
+        axes[g, 1].set_title(f"{human}, ID {fid}: success rate")
+        axes[g, 1].axhline(0.9, color="0.5", ls="--", lw=1)
+        for ax in axes[g]:
+            ax.set_xlabel("fault level")
+            ax.grid(alpha=0.3)
+    return _save(fig, path, legend=axes[0, 0])
+
+
+def _fmt(row: dict, key: str) -> str:
+    m, lo, hi = row[key], row[f"{key}_lo"], row[f"{key}_hi"]
+    if not np.isfinite(m):
+        return "nan"
+    return f"{m:.3g} [{lo:.3g}, {hi:.3g}]" if np.isfinite(lo) else f"{m:.3g}"
+
+
+def report(run_dir: Path, rows, pairs, found, figures, cfg) -> Path:
+    keys = ("cost", "effort_scaled", "jerk_scaled", "success_rate", "effort", "jerk", "F_ave",
+            "movement_time")  # fmt: skip
+    lines = ["# Controller comparison", "",
+             f"{int(cfg.eval.episodes)} episodes per cell on seeds {int(cfg.seed)} + "
+             f"{int(cfg.eval.seed_offset)} (never used in training); the learned agent over "
+             f"training seeds {list(cfg.eval.train_seeds)}. Means with "
+             f"{int(round(100 * float(cfg.eval.confidence)))} % bootstrap intervals (training "
+             "seeds, then episodes). Cost = w P + (1 - w) J of the scaled chunk effort and jerk.",
+             ""]  # fmt: skip
+    lines += ["| " + " | ".join([*ROW_COLUMNS[:5], *keys]) + " |",
+              "|" + "---|" * (5 + len(keys))]  # fmt: skip
+    for r in rows:
+        cells = [str(r[k]) for k in ROW_COLUMNS[:5]] + [_fmt(r, k) for k in keys]
+        lines.append("| " + " | ".join(cells) + " |")
+    if pairs:
+        lines += ["", "## ANN+DDQN against ANN-only, paired by episode", "",
+                  "| human | id | fault level | measure | ddqn - ann | interval | pairs |",
+                  "|---|---|---|---|---:|---|---:|"]  # fmt: skip
+        for p in pairs:
+            lines.append(
+                f"| {p['human']} | {p['id']} | {p['fault_level']} | {p['key']} | "
+                f"{p['mean']:+.4f} | [{p['lo']:+.4f}, {p['hi']:+.4f}] | {p['pairs']} |"
+            )
+    if found:
+        lines += ["", "## The thesis' claims, here", ""]
+        for c in found:
+            verdict = "reproduced" if c["reproduced"] else "NOT reproduced"
+            lines.append(
+                f"- {c['human']}, ID {c['id']}: *{c['claim']}*: **{verdict}** ({c['detail']})"
+            )
+    lines += ["", "## Figures", ""] + [f"![{f}]({f})" for f in figures]
+    path = Path(run_dir) / "report.md"
+    atomic_write(path, lambda p: p.write_text("\n".join(lines) + "\n"))
+    return path

@@ -1,0 +1,113 @@
+"""The safety shield between every controller and the plant (simulation and run time alike).
+
+Each tick the controller proposes a gain ``G_des``; the shield applies
+
+1. sensor check: a non-finite or out-of-range force or velocity is a *fault*: the gain holds
+   the last safe value and ramps towards ``G_nom`` at ``fault_ramp`` per second;
+2. bounds: ``G`` clipped to ``[G_min, G_max]`` (a non-finite ``G_des`` holds the last gain);
+3. rate: ``|dG/dt| <= rate_limit``;
+4. passivity: the admittance ``m v' + b v = G F_h`` (ours: ``m = tau / K``, ``b = 1 / K``)
+   stores ``E = m v^2 / (2 G)``; with ``dE/dt = F_h v - b v^2 / G - m v^2 G' / (2 G^2)`` the port
+   is passive (``dE/dt <= F_h v``) iff ``G' >= -(2 b / m) G = -(2 / tau) G``. While the cart
+   moves, a decrease is therefore limited to ``G_k >= G_{k-1} exp(-(2 / tau) dt / relax)``
+   (``passivity_relax`` > 1 loosens it; ``passivity=false`` drops it);
+5. velocity limit: ``|v| > v_limit`` latches a stop (the robot's ``v_ref = 0``) for the rest
+   of the episode.
+
+Every intervention is counted per episode: ``clips`` (the applied gain differs from the
+proposed one), ``faults`` (ticks with a bad sensor value), ``stops`` (velocity-limit latches).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict
+
+
+@dataclass
+class ShieldLimits:
+    G_min: float
+    G_nom: float
+    G_max: float
+    dt: float
+    rate_limit: float  # 1/s
+    passivity_rate: float  # 1/s: 2 b / m of the admittance, divided by the relax factor
+    v_moving: float  # m/s: the passivity bound holds above this speed
+    v_limit: float  # m/s: stop above this speed
+    force_range: float  # N: |F_h| beyond it is a sensor fault
+    velocity_range: float  # m/s: |v| beyond it is a sensor fault
+    fault_ramp: float  # 1/s towards G_nom during a fault
+    enabled: bool = True
+
+
+class Shield:
+    """Batched and stateless apart from ``state`` (a TensorDict the caller keeps)."""
+
+    def __init__(self, limits: ShieldLimits):
+        self.limits = limits
+
+    def initial_state(self, batch: int) -> TensorDict:
+        return TensorDict(
+            {
+                "G": torch.full((batch,), self.limits.G_nom),
+                "stop": torch.zeros(batch, dtype=torch.bool),
+                "fault": torch.zeros(batch, dtype=torch.bool),
+                "clips": torch.zeros(batch, dtype=torch.long),
+                "faults": torch.zeros(batch, dtype=torch.long),
+                "stops": torch.zeros(batch, dtype=torch.long),
+            },
+            batch_size=[batch],
+        )
+
+    def reset(self, state: TensorDict, mask: torch.Tensor, G0: torch.Tensor) -> None:
+        state["G"][mask] = G0
+        for key in ("stop", "fault"):
+            state[key][mask] = False
+        for key in ("clips", "faults", "stops"):
+            state[key][mask] = 0
+
+    def __call__(self, state: TensorDict, G_des: torch.Tensor, F_h: torch.Tensor,
+                 v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
+        """The applied gain and the stop flag for this tick, from the proposed gain and the
+        sensed force and velocity (updates ``state``)."""
+        L = self.limits
+        if not L.enabled:
+            return G_des, state["stop"]
+        G_prev = state["G"]
+        fault = ~torch.isfinite(F_h) | ~torch.isfinite(v)
+        fault |= (F_h.abs() > L.force_range) | (v.abs() > L.velocity_range)
+        step = L.fault_ramp * L.dt
+        toward_nom = G_prev + (L.G_nom - G_prev).clamp(-step, step)
+        wanted = torch.where(torch.isfinite(G_des), G_des, G_prev)
+        G = torch.where(fault, toward_nom, wanted).clamp(L.G_min, L.G_max)
+        G = torch.minimum(
+            torch.maximum(G, G_prev - L.rate_limit * L.dt), G_prev + L.rate_limit * L.dt
+        )
+        if L.passivity_rate > 0:
+            v_safe = torch.where(fault, torch.full_like(v, math.inf), v)  # unknown: moving
+            floor = G_prev * math.exp(-L.passivity_rate * L.dt)
+            G = torch.where(v_safe.abs() > L.v_moving, torch.maximum(G, floor), G)
+        breach = ~fault & (v.abs() > L.v_limit)
+        state["stops"] += (breach & ~state["stop"]).long()
+        state["stop"] = state["stop"] | breach
+        state["clips"] += (~fault & ((G - G_des).abs() > 1e-6) | ~torch.isfinite(G_des)).long()
+        state["faults"] += fault.long()
+        state["fault"] = fault
+        state["G"] = G
+        return G, state["stop"]
+
+
+def make_shield(cfg) -> Shield:
+    p, s = cfg.plant, cfg.safety
+    relax = float(s.passivity_relax)
+    rate = (2.0 / float(p.tau)) / relax if bool(s.passivity) else 0.0
+    return Shield(ShieldLimits(
+        G_min=float(p.G_min), G_nom=float(p.G_nom), G_max=float(p.G_max), dt=float(p.dt),
+        rate_limit=float(s.rate_limit), passivity_rate=rate, v_moving=float(s.v_moving),
+        v_limit=float(s.v_limit), force_range=float(s.force_range),
+        velocity_range=float(s.velocity_range), fault_ramp=float(s.fault_ramp),
+        enabled=bool(s.enabled),
+    ))  # fmt: skip

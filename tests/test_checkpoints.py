@@ -1,0 +1,163 @@
+"""Checkpoints you can trust, bad input everywhere, and secrets that stay out of run dirs."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+import torch
+
+import comanip
+from comanip.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from comanip.utils import atomic_write
+
+STATE = {"w": torch.arange(4.0)}
+
+
+def test_exception_mid_save_keeps_the_previous_checkpoint_and_no_temporary(tmp_path):
+    path = tmp_path / "agent.pt"
+    save_checkpoint(path, "agent", STATE, {"config": {}})
+
+    def broken(p):
+        p.write_bytes(b"half a checkpoint")
+        raise RuntimeError("disk on fire")
+
+    with pytest.raises(RuntimeError, match="disk on fire"):
+        atomic_write(path, broken)
+    state, _ = load_checkpoint(path, "agent")
+    assert torch.equal(state["w"], STATE["w"])
+    assert [p.name for p in tmp_path.iterdir()] == ["agent.pt"]
+
+
+def test_killed_save_keeps_the_previous_checkpoint_and_its_temporary_is_swept(tmp_path):
+    path = tmp_path / "agent.pt"
+    save_checkpoint(path, "agent", STATE, {"config": {}})
+    script = textwrap.dedent(f"""
+        import time
+        from pathlib import Path
+        from comanip.utils import atomic_write
+        def slow(p):
+            p.write_bytes(b"x" * 1000)
+            time.sleep(60)
+        atomic_write(Path({str(path)!r}), slow)
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", script])
+    deadline = time.time() + 60
+    while not list(tmp_path.glob(".*.tmp")) and time.time() < deadline:
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert list(tmp_path.glob(".*.tmp")), "the writer was killed mid-write"
+    state, _ = load_checkpoint(path, "agent")  # the previous one is intact
+    assert torch.equal(state["w"], STATE["w"])
+    save_checkpoint(path, "agent", {"w": torch.zeros(2)}, {"config": {}})
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_corrupt_checkpoint_is_a_clear_error(tmp_path):
+    path = tmp_path / "agent.pt"
+    save_checkpoint(path, "agent", STATE, {"config": {}})
+    path.write_bytes(path.read_bytes()[:50])
+    with pytest.raises(CheckpointError, match="cannot be read"):
+        load_checkpoint(path, "agent")
+
+
+def test_checkpoint_of_another_kind_is_refused(tmp_path):
+    path = tmp_path / "intent.pt"
+    save_checkpoint(path, "intent", STATE, {"config": {}})
+    with pytest.raises(CheckpointError, match="'intent' checkpoint, not a 'agent'"):
+        load_checkpoint(path, "agent")
+
+
+def test_loading_never_unpickles_objects(tmp_path):
+    path = tmp_path / "evil.pt"
+
+    class Boom:
+        def __reduce__(self):
+            return (os.system, ("echo pwned",))
+
+    torch.save({"format": "comanip-ckpt/1", "kind": "agent", "manifest": "{}",
+                "state": {"x": Boom()}}, path)  # fmt: skip
+    with pytest.raises(CheckpointError, match="cannot be read"):
+        load_checkpoint(path, "agent")
+
+
+def test_manifest_has_versions_and_hashes(tmp_path):
+    path = tmp_path / "a.pt"
+    save_checkpoint(path, "agent", STATE, {"config": {"hidden": [4]}, "data_hash": "abc"})
+    _, manifest = load_checkpoint(path, "agent")
+    assert {"torch", "torchrl", "tensordict", "python"} <= set(manifest["versions"])
+    assert manifest["data_hash"] == "abc"
+
+
+def _cli(tmp_path, *args, env=None):
+    return subprocess.run(
+        [sys.executable, "-m", *args, f"hydra.run.dir={tmp_path / 'run'}"],
+        capture_output=True, text=True, env=env, timeout=600,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (
+            [
+                "comanip.evaluate",
+                "agent=ddqn",
+                "human=parametric",
+                "intent=none",
+                "agent.checkpoint=/nonexistent/final.pt",
+            ],
+            "no file at",
+        ),  # fmt: skip
+        (["comanip.analyze", "data.store=/nonexistent/store"], "no trial store"),
+        (["comanip.evaluate", "eval.episodes=many"], "eval.episodes"),
+    ],
+)
+def test_bad_input_is_one_clear_line_and_no_partial_output(tmp_path, args, message):
+    out = _cli(tmp_path, *args)
+    assert out.returncode in (1, 2) and message in out.stderr
+    run = tmp_path / "run"
+    written = [p for p in run.rglob("*") if p.is_file() and ".hydra" not in p.parts
+               and p.suffix != ".log"] if run.exists() else []  # fmt: skip
+    assert written == []
+
+
+def test_wrong_kind_checkpoint_for_evaluate(tmp_path, intent_checkpoint):
+    out = _cli(tmp_path, "comanip.evaluate", "agent=ddqn", "human=parametric", "intent=none",
+               f"agent.checkpoint={intent_checkpoint}")  # fmt: skip
+    assert out.returncode == 2 and "not a 'agent' checkpoint" in out.stderr
+
+
+def test_canary_api_key_is_nowhere_in_the_run_dir(tmp_path):
+    canary = "canary-0123456789abcdef0123456789abcdef01234567"
+    env = dict(os.environ, WANDB_API_KEY=canary, WANDB_MODE="offline")
+    out = _cli(
+        tmp_path,
+        "comanip.evaluate",
+        "agent=fixed_nom",
+        "id=4",
+        "eval.episodes=4",
+        "logger=wandb",
+        "logger.mode=offline",
+        f"logger.api_key={canary}",
+        env=env,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    files = [p for p in (tmp_path / "run").rglob("*") if p.is_file()]
+    assert any(p.name == "overrides.yaml" for p in files)
+    leaks = [p for p in files if canary.encode() in p.read_bytes()]
+    assert leaks == []
+    assert canary not in out.stdout
+
+
+def test_compose_refuses_a_value_of_the_wrong_type():
+    from hydra.errors import ConfigCompositionException
+
+    with pytest.raises(ConfigCompositionException):
+        comanip.compose(["agent=ddqn", "agent.episodes=lots"])

@@ -1,0 +1,49 @@
+"""The Gymnasium adapter passes the checker and trains a few hundred SB3 DQN steps."""
+
+from __future__ import annotations
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import comanip.gym  # noqa: F401  (registers comanip/CoManip-v0)
+
+
+@pytest.fixture
+def env(intent_checkpoint):
+    e = gymnasium.make("comanip/CoManip-v0", overrides=["id=4", "intent=ann",
+                       f"intent.checkpoint={intent_checkpoint}"])  # fmt: skip
+    yield e
+    e.close()
+
+
+def test_env_passes_the_gymnasium_checker(env):
+    check_env(env.unwrapped, skip_render_check=True)
+    assert env.action_space.n == 5
+    obs, _ = env.reset(seed=1)
+    assert obs.shape == (40,) and obs.dtype == np.float32
+
+
+def test_an_episode_ends_and_seeds_repeat(env):
+    rewards = []
+    for _ in range(2):
+        obs, _ = env.reset(seed=7)
+        total, done, steps = 0.0, False, 0
+        while not done:
+            obs, r, terminated, truncated, info = env.step(2)
+            total += r
+            done = terminated or truncated
+            steps += 1
+        rewards.append(total)
+        assert info["success"] and terminated and steps < 47
+    assert rewards[0] == rewards[1]
+
+
+def test_stable_baselines3_dqn_runs_on_it(env):
+    sb3 = pytest.importorskip("stable_baselines3")
+    model = sb3.DQN("MlpPolicy", env, learning_starts=50, buffer_size=1000, batch_size=32,
+                    train_freq=4, verbose=0, seed=0)  # fmt: skip
+    model.learn(total_timesteps=300)
+    action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
+    assert env.action_space.contains(int(action))

@@ -1,0 +1,110 @@
+"""The DDQN trainer: a tiny real training run, its outputs, evaluation of the result, resume."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+import comanip
+from comanip.agents import make_policy
+from comanip.checkpoints import CheckpointError, load_checkpoint
+from comanip.config import ConfigError
+from comanip.train import epsilon, run
+
+TINY = [
+    "agent=ddqn", "human=parametric", "id=4", "agent.envs=4", "agent.batch_size=32",
+    "agent.memory=2000", "agent.hidden=[16,16]", "agent.updates_per_batch=4",
+    "agent.warmup_frames=64", "agent.target_sync_episodes=3", "train.eval_episodes=4",
+    "train.final_eval_episodes=4", "train.progress=false", "logger=csv",
+]  # fmt: skip
+
+
+@pytest.fixture
+def tiny(intent_checkpoint):
+    def _cfg(*overrides):
+        return comanip.compose([*TINY, f"intent.checkpoint={intent_checkpoint}", *overrides])
+
+    return _cfg
+
+
+def test_tiny_training_run_writes_everything_and_evaluates(tiny, tmp_path):
+    cfg = tiny("agent.episodes=10", "train.eval_every=1", "train.checkpoint_every=1")
+    result = run(cfg, tmp_path)
+    assert result["episodes"] >= 10 and result["updates"] > 0
+    metrics = json.loads((tmp_path / "train_metrics.json").read_text())
+    assert metrics["episodes"] == result["episodes"]
+    final = metrics["final_eval"]
+    assert final["ddqn"]["episodes"] == final["ann"]["episodes"] == 4
+    assert 0.0 <= final["ddqn"]["cost"] <= 1.0
+    logs = tmp_path / "logs"
+    for name in ("train/loss", "train/epsilon", "train/episode_return", "train/q_value",
+                 "train/ticks_per_second", "eval/cost"):  # fmt: skip
+        assert list(logs.rglob(f"{name}.csv")), name
+    state, manifest = load_checkpoint(tmp_path / "checkpoints" / "final.pt", "agent")
+    assert manifest["config"]["hidden"] == [16, 16] and "optimizer" in state
+    # the target network reads observations through the same fitted normalizer
+    assert torch.equal(state["target/module/0/loc"], state["policy/module.0.loc"])
+    assert torch.equal(state["target/module/0/scale"], state["policy/module.0.scale"])
+    assert not torch.all(state["policy/module.0.scale"] == 1.0)
+    # the trained agent evaluates through the one evaluator
+    from comanip.evaluate import run as evaluate
+
+    ev = tiny(f"agent.checkpoint={tmp_path / 'checkpoints' / 'final.pt'}", "eval.episodes=4")
+    rows = evaluate(ev, tmp_path / "eval")
+    assert rows[0]["controller"] == "ddqn" and rows[0]["episodes"] == 4
+
+
+def test_resume_gives_the_same_parameters_as_one_run(tiny, tmp_path):
+    first = run(tiny("agent.episodes=1", "train.eval_every=0"), tmp_path / "a")
+    assert first["batches"] == 1
+    resumed = run(tiny("agent.episodes=20", "train.eval_every=0",
+                       f"train.resume={tmp_path / 'a' / 'checkpoints' / 'final.pt'}"),
+                  tmp_path / "b")  # fmt: skip
+    whole = run(tiny("agent.episodes=20", "train.eval_every=0"), tmp_path / "c")
+    assert resumed["episodes"] == whole["episodes"] and whole["batches"] >= 2
+    sb, _ = load_checkpoint(tmp_path / "b" / "checkpoints" / "final.pt", "agent")
+    sc, _ = load_checkpoint(tmp_path / "c" / "checkpoints" / "final.pt", "agent")
+    weights = [k for k in sc if k.startswith(("policy/", "target/"))]
+    assert weights and all(torch.equal(sb[k], sc[k]) for k in weights)
+    assert sb["counters"] == sc["counters"]
+
+
+def test_another_seed_trains_other_parameters(tiny, tmp_path):
+    run(tiny("agent.episodes=10", "train.eval_every=0"), tmp_path / "a")
+    run(tiny("agent.episodes=10", "train.eval_every=0", "seed=1"), tmp_path / "b")
+    sa, _ = load_checkpoint(tmp_path / "a" / "checkpoints" / "final.pt", "agent")
+    sb, _ = load_checkpoint(tmp_path / "b" / "checkpoints" / "final.pt", "agent")
+    assert any(not torch.equal(sa[k], sb[k]) for k in sa if k.startswith("policy/"))
+
+
+def test_epsilon_decays_per_episode_to_its_floor(tiny):
+    cfg = tiny()
+    assert epsilon(cfg, 0) == 1.0
+    assert epsilon(cfg, 1) == pytest.approx(0.92)
+    assert epsilon(cfg, 10) == pytest.approx(0.92**10)
+    assert epsilon(cfg, 1000) == 0.1
+
+
+def test_resume_of_another_shape_is_refused(tiny, tmp_path):
+    run(tiny("agent.episodes=1", "train.eval_every=0"), tmp_path / "a")
+    ckpt = tmp_path / "a" / "checkpoints" / "final.pt"
+    with pytest.raises(CheckpointError, match="another agent"):
+        run(tiny("agent.hidden=[8]", f"train.resume={ckpt}"), tmp_path / "b")
+    assert not (tmp_path / "b" / "train_metrics.json").exists()
+
+
+def test_evaluating_ddqn_needs_a_checkpoint(tiny):
+    with pytest.raises(CheckpointError, match="agent.checkpoint"):
+        make_policy(tiny())
+
+
+def test_short_batches_that_would_cut_episodes_are_refused(tiny, tmp_path):
+    with pytest.raises(ConfigError, match="steps_per_batch"):
+        run(tiny("agent.steps_per_batch=3"), tmp_path)
+
+
+def test_train_needs_the_learning_agent(tmp_path):
+    with pytest.raises(ConfigError, match="agent"):
+        run(comanip.compose(["agent=ann", "intent=none"]), tmp_path)
