@@ -71,12 +71,16 @@ def test_resume_gives_the_same_parameters_as_one_run(tiny, tmp_path):
     assert sb["counters"] == sc["counters"]
 
 
-def test_another_seed_trains_other_parameters(tiny, tmp_path):
-    run(tiny("agent.episodes=10", "train.eval_every=0"), tmp_path / "a")
-    run(tiny("agent.episodes=10", "train.eval_every=0", "seed=1"), tmp_path / "b")
-    sa, _ = load_checkpoint(tmp_path / "a" / "checkpoints" / "final.pt", "agent")
-    sb, _ = load_checkpoint(tmp_path / "b" / "checkpoints" / "final.pt", "agent")
-    assert any(not torch.equal(sa[k], sb[k]) for k in sa if k.startswith("policy/"))
+def test_same_seed_trains_the_same_parameters_another_seed_differs(tiny, tmp_path):
+    for name, seed in (("a", 0), ("b", 0), ("c", 1)):
+        run(tiny("agent.episodes=10", "train.eval_every=0", f"seed={seed}"), tmp_path / name)
+    sa, sb, sc = (load_checkpoint(tmp_path / n / "checkpoints" / "final.pt", "agent")[0]
+                  for n in "abc")  # fmt: skip
+    weights = [k for k in sa if k.startswith("policy/")]
+    assert all(torch.equal(sa[k], sb[k]) for k in weights)
+    assert any(not torch.equal(sa[k], sc[k]) for k in weights)
+    ma, mb = (json.loads((tmp_path / n / "train_metrics.json").read_text()) for n in "ab")
+    assert ma["final_eval"] == mb["final_eval"]
 
 
 def test_epsilon_decays_per_episode_to_its_floor(tiny):
