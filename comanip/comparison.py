@@ -55,8 +55,7 @@ def artifacts(cfg: DictConfig, say=print) -> dict[str, str]:
     from comanip.intent import resolve_intent_checkpoint
     from comanip.pareto import resolve_analysis
 
-    cvae = cfg.human if cfg.human.kind == "cvae" else OmegaConf.structured(CVAEHumanConfig())
-    base = derive(cfg, human=cvae, intent=_ann_intent(cfg))
+    base = derive(cfg, human=_cvae_human(cfg), intent=_ann_intent(cfg))
     out = {"pareto": str(resolve_analysis(base, say=say))}
     if "ann" in cfg.eval.controllers or "ddqn" in cfg.eval.controllers:
         out["intent"] = str(resolve_intent_checkpoint(base, say=say))
@@ -68,6 +67,15 @@ def artifacts(cfg: DictConfig, say=print) -> dict[str, str]:
     return out
 
 
+def _cvae_human(cfg, checkpoint: str | None = None) -> DictConfig:
+    """The configured learned person's settings (the schema's defaults if another person is
+    configured), with ``checkpoint`` if given."""
+    h = cfg.human.copy() if cfg.human.kind == "cvae" else OmegaConf.structured(CVAEHumanConfig())
+    if checkpoint is not None:
+        h.checkpoint = checkpoint
+    return h
+
+
 def _ann_intent(cfg) -> DictConfig:
     """The configured estimator's settings (and checkpoint), switched on."""
     intent = cfg.intent.copy()
@@ -77,10 +85,7 @@ def _ann_intent(cfg) -> DictConfig:
 
 def _human(cfg, name: str, arts: dict):
     if name == "cvae":
-        h = cfg.human if cfg.human.kind == "cvae" else OmegaConf.structured(CVAEHumanConfig())
-        h = h.copy()
-        h.checkpoint = arts["human"]
-        return h, cfg.panel
+        return _cvae_human(cfg, arts["human"]), cfg.panel
     panel = cfg.panel.copy()
     if name == "heldout":
         panel.seed = int(cfg.panel.seed) + int(cfg.fidelity.heldout_offset)
@@ -119,9 +124,8 @@ def cell_config(cfg, arts, controller: str, human: str, fid: int, level: float,
 
 def training_config(cell: DictConfig, arts: dict, train_seed: int) -> DictConfig:
     """The agent of a cell is trained against the learned person, without faults."""
-    h = OmegaConf.structured(CVAEHumanConfig())
-    h.checkpoint = arts["human"]
-    return derive(cell, human=h, seed=int(train_seed), faults=FaultsConfig())
+    return derive(cell, human=_cvae_human(cell, arts["human"]), seed=int(train_seed),
+                  faults=FaultsConfig())  # fmt: skip
 
 
 # --------------------------------------------------------------------------- the grid

@@ -235,7 +235,7 @@ class CoManipEnv(EnvBase):
         sim["effort_scaled"] += Ps * counted
         sim["jerk_scaled"] += Js * counted
         sim["chunks"] += counted.long()
-        cost = (self.reward.w * Ps + (1.0 - self.reward.w) * Js) * counted
+        cost = self.reward.combine(Ps, Js) * counted
         out = self._output(-cost, mask_done=sim["done"])
         out["P"], out["J"] = P, J
         return out
@@ -272,7 +272,6 @@ class CoManipEnv(EnvBase):
         success = sim["success"].clone()
         chunks = sim["chunks"].clamp_min(1).float()
         Ps, Js = sim["effort_scaled"] / chunks, sim["jerk_scaled"] / chunks
-        w = self.reward.w
         truncated = mask_done & ~success
         return TensorDict(
             {
@@ -286,8 +285,8 @@ class CoManipEnv(EnvBase):
                 "success": success,
                 "episode_effort_scaled": Ps,
                 "episode_jerk_scaled": Js,
-                "episode_cost": w * Ps + (1.0 - w) * Js,
-                "episode_return": -(w * sim["effort_scaled"] + (1.0 - w) * sim["jerk_scaled"]),
+                "episode_cost": self.reward.combine(Ps, Js),
+                "episode_return": -self.reward.combine(sim["effort_scaled"], sim["jerk_scaled"]),
                 "episode_chunks": sim["chunks"].clone(),
                 "reward": reward[:, None],
                 "done": mask_done.clone()[:, None],

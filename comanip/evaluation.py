@@ -142,8 +142,8 @@ def measure(cfg: DictConfig, eps: Episodes) -> list[dict[str, float]]:
         P, J = chunk_measures(eps.trace(i, "v"), eps.trace(i, "F_h"), dt, cutoff, chunk)
         Ps, Js = reward.scaled(P, J)
         m["effort_scaled"], m["jerk_scaled"] = float(np.mean(Ps)), float(np.mean(Js))
-        m["cost"] = reward.w * m["effort_scaled"] + (1.0 - reward.w) * m["jerk_scaled"]
-        for key in ("shield_clips", "shield_faults", "shield_stops"):
+        m["cost"] = reward.combine(m["effort_scaled"], m["jerk_scaled"])
+        for key in SHIELD:
             if key in eps.info:
                 m[key] = float(eps.info[key][i])
         m["subject"] = int(eps.info["subject"][i])

@@ -165,7 +165,10 @@ class Reward:
         return self.scalers.effort(P), self.scalers.jerk(J)
 
     def cost(self, P, J):
-        Ps, Js = self.scaled(P, J)
+        return self.combine(*self.scaled(P, J))
+
+    def combine(self, Ps, Js):
+        """w P_s + (1 - w) J_s of already scaled effort and jerk (per chunk or their means)."""
         return self.w * Ps + (1.0 - self.w) * Js
 
 
