@@ -136,8 +136,10 @@ def training_key(cfg: DictConfig) -> str:
     reward = make_reward(cfg)
     parts["reward"] = {"w": reward.w, "scalers": reward.scalers.to_dict() if reward.scalers else
                        [reward.effort_scale, reward.jerk_scale]}  # fmt: skip
-    if cfg.human.kind == "cvae":
-        parts["human"] = _file_hash(resolve_human_checkpoint(cfg))
+    if cfg.human.kind == "cvae":  # the fitted model and how it is simulated
+        h = cfg.human
+        parts["human"] = [_file_hash(resolve_human_checkpoint(cfg)), float(h.xi_0),
+                          float(h.xi_lambda), float(h.force_limit)]  # fmt: skip
     else:
         parts["human"] = OmegaConf.to_container(cfg.human) | {"panel": dict(cfg.panel)}
     if cfg.intent.kind != "none":

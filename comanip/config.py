@@ -162,7 +162,11 @@ class CVAEHumanConfig:
     rollout_hold: float = 1.0  # s after a trial's end the cart must stay where it parked
     rollout_force_weight: float = 0.3  # force error vs position error in the rollout loss
     rollout_velocity_weight: float = 1.0  # velocity error (per 0.1 m/s) vs position error
-    xi_0: float = 1.0  # latent noise far from the target (latent standard units)
+    # latent noise far from the target, in latent standard units. 0.2 is calibrated: the
+    # spread of F_ave across simulated episodes of one condition matches the spread across
+    # one subject's trials (README); 1 (the prior's scale) drives the decoder off its
+    # posterior and it under-pushes at low gains
+    xi_0: float = 0.2
     xi_lambda: float = 0.05  # m: the noise shrinks as exp(-|d2t| / lambda) near the target
     force_limit: float = 150.0  # N, a physical bound on what the model may output
     lr: float = 0.001
@@ -623,9 +627,13 @@ class DeployConfig:
     watchdog: float = 0.024  # s a tick may overrun its deadline before the watchdog stops
     subject: int = 0  # written into the trial store
     condition: str = "adaptive"
+    # best effort, restored after the loop (a notice says what the OS refused):
+    realtime_priority: int = 80  # SCHED_FIFO priority of the loop thread; 0 keeps the default
+    lock_memory: bool = True  # mlockall: no page faults inside the loop
 
     def validate(self) -> None:
         _positive(self, "duration", "sensor_timeout", "watchdog")
+        _check(0 <= self.realtime_priority <= 99, "realtime_priority", "must be in [0, 99]")
 
 
 # --------------------------------------------------------------------------- root

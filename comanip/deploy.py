@@ -6,7 +6,10 @@ agent, schedule, shield, admittance), send the speed command, wait for the next 
 watchdog stops the robot (speed 0, then the loop ends) when the sensor is silent for
 ``deploy.sensor_timeout`` or a tick overruns ``deploy.watchdog`` (armed after the first tick,
 which warms up); Ctrl-C stops it cleanly.
-The garbage collector is off inside the loop (collected before and after).
+The garbage collector is off inside the loop (collected before and after), and the loop
+thread asks for real-time scheduling (``SCHED_FIFO`` at ``deploy.realtime_priority``) and
+locked memory (``deploy.lock_memory``); both are best effort (a notice says what the OS
+refused) and undone after the loop.
 
 Every trial is written in the trial-store format (``trials/`` in the run dir), so
 ``python -m comanip.analyze data.store=RUN_DIR/trials`` reads online trials directly, and
@@ -15,13 +18,17 @@ Every trial is written in the trial-store format (``trials/`` in the run dir), s
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import gc
 import logging
 import math
+import os
 import socket
 import struct
 import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Protocol
 
@@ -212,6 +219,53 @@ class NetFTSensor:
 
 
 # --------------------------------------------------------------------------- the loop
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+
+
+def cpu_steal_seconds() -> float | None:
+    """CPU time the hypervisor gave to other guests (all CPUs, /proc/stat), None off Linux.
+
+    No scheduling policy inside a virtual machine can win that time back: when it grows
+    during a trial, missed deadlines are the host's, not the loop's."""
+    try:
+        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+@contextmanager
+def realtime(priority: int, lock_memory: bool, say=print):
+    """Real-time scheduling and locked memory for the loop thread, undone on exit.
+
+    Preemption by other processes, not sleep granularity, is what makes a 125 Hz loop miss
+    deadlines on a shared machine; ``SCHED_FIFO`` lets the loop preempt them instead. Both
+    requests are best effort (they need CAP_SYS_NICE / CAP_IPC_LOCK or root)."""
+    undo, got = [], []
+    if priority > 0 and hasattr(os, "sched_setscheduler"):
+        policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            undo.append(lambda: os.sched_setscheduler(0, policy, param))
+            got.append(f"SCHED_FIFO {priority}")
+        except OSError as e:
+            say(f"comanip: real-time scheduling refused ({e.strerror}); running at normal "
+                "priority, expect missed deadlines on a loaded machine")  # fmt: skip
+    libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True) if lock_memory else None
+    if libc is not None:
+        if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) == 0:
+            undo.append(libc.munlockall)
+            got.append("memory locked")
+        else:
+            say(f"comanip: mlockall refused ({os.strerror(ctypes.get_errno())}); memory not "
+                "locked")  # fmt: skip
+    try:
+        yield got
+    finally:
+        for f in reversed(undo):
+            f()
+
+
 def control_loop(ctrl: Controller, robot, sensor, dt: float, duration: float,
                  sensor_timeout: float, watchdog: float, done=lambda: False) -> dict:  # fmt: skip
     """The hard loop. Returns the per-tick record and the timing report."""
@@ -319,15 +373,21 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     if world is not None:
         robot.G_H = ctrl.G
     try:
-        out = control_loop(
-            ctrl, _GainTap(robot, ctrl) if world is not None else robot, sensor,
-            float(cfg.plant.dt), float(d.duration), float(d.sensor_timeout), float(d.watchdog),
-            done=(lambda: world.done) if world is not None else (lambda: False),
-        )  # fmt: skip
+        steal = cpu_steal_seconds()
+        with realtime(int(d.realtime_priority), bool(d.lock_memory)) as granted:
+            out = control_loop(
+                ctrl, _GainTap(robot, ctrl) if world is not None else robot, sensor,
+                float(cfg.plant.dt), float(d.duration), float(d.sensor_timeout),
+                float(d.watchdog),
+                done=(lambda: world.done) if world is not None else (lambda: False),
+            )  # fmt: skip
     finally:
         sensor.close()
         robot.close()
     rec, report = out["record"], out["report"]
+    report["realtime"] = granted
+    after = cpu_steal_seconds()
+    report["cpu_steal_s"] = None if steal is None or after is None else after - steal
     n = report["ticks"]
     success = bool(world.sim["success"][0]) if world is not None else None
     report["success"] = success
@@ -344,7 +404,10 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     print(f"deploy ({cfg.robot.kind}): {n} ticks in {report['wall_s']:.2f} s, stopped: "
           f"{report['stop_reason']}, missed deadlines {report['missed_deadlines']}, tick latency "
           f"median {lat['median']:.0f} us, p99 {lat['p99']:.0f} us, max {lat['max']:.0f} us"
-          + (f", success {success}" if success is not None else ""))  # fmt: skip
+          + (f", success {success}" if success is not None else "")
+          + (f" ({', '.join(granted)})" if granted else "")
+          + (f"; the hypervisor took {report['cpu_steal_s'] * 1e3:.0f} ms of CPU meanwhile"
+             if report["cpu_steal_s"] else ""))  # fmt: skip
     return report
 
 

@@ -36,10 +36,9 @@ def test_grid_writes_figures_tables_and_report(tmp_path, intent_checkpoint, agen
         "eval.episodes=6", "eval.bootstrap=200", "logger=none",
     ])  # fmt: skip
     rows = run(cfg, tmp_path)
-    figures = ["fig4_7_profiles_parametric.png", "fig4_8_costs_heldout.png",
-               "fig5_1_gain_heldout.png"]  # fmt: skip
-    for name in figures:
-        assert (tmp_path / name).stat().st_size > 1000
+    for human in ("parametric", "heldout"):
+        for fig in ("fig4_7_profiles", "fig4_8_costs", "fig5_1_gain"):
+            assert (tmp_path / f"{fig}_{human}.png").stat().st_size > 1000
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["rows"] == json.loads(json.dumps(rows))
     # 2 people x 2 ids x (fixed_nom, ann, ddqn pooled, ddqn seed 0, ddqn seed 1)
@@ -68,3 +67,11 @@ def test_bootstrap_interval_covers_the_mean_and_shrinks_with_data():
     lo_s, hi_s = bootstrap_ci(small, np.zeros(40), 500, 0.95, rng)
     lo_l, hi_l = bootstrap_ci(large, np.zeros(4000), 500, 0.95, rng)
     assert lo_l < 1.0 < hi_l and (hi_l - lo_l) < (hi_s - lo_s) / 5
+
+
+def test_quick_comparison_has_the_full_comparisons_cells():
+    full = comanip.compose(["experiment=thesis_comparison"])
+    quick = comanip.compose(["experiment=thesis_comparison_quick"])
+    for key in ("controllers", "ids", "humans", "train_seeds"):
+        assert list(quick.eval[key]) == list(full.eval[key])
+    assert quick.agent.episodes < full.agent.episodes and quick.agent.kind == "ddqn"

@@ -150,3 +150,35 @@ def test_fit_human_command_on_a_small_store(tmp_path):
     for fig in ("fig_fidelity_profiles.png", "fig_fidelity_metrics.png"):
         assert (tmp_path / fig).stat().st_size > 10_000
     assert report["human_metrics"]["epochs_run"] == 2
+
+
+@pytest.fixture(scope="module")
+def default_fidelity(tmp_path_factory):
+    """The default C-VAE (the cache's, fitted on demand, ~9 min) and its fidelity report."""
+    from comanip.fit_human import run as fit_human
+
+    return fit_human(comanip.compose(["human=cvae"]), tmp_path_factory.mktemp("fit_human"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("panel", ["fidelity", "heldout_people"])
+def test_default_person_is_faithful_diverse_and_parks(panel, default_fidelity):
+    """Against the training panel and a held-out one: the issue's floors, on 60 simulated
+    episodes a cell, and the ANN controller's closed loop with the learned person."""
+    import numpy as np
+
+    from comanip.evaluation import measure, run_episodes
+
+    report = default_fidelity[panel]
+    for c in report["cells"]:
+        assert c["success_sim"] >= 0.9, c
+        for k in ("F_ave", "movement_time", "effort"):
+            assert c[f"{k}_within_20pct"], (c["condition"], c["id"], k, c[f"{k}_rel_error"])
+    assert all(o["sim"] == o["data"] for o in report["orderings"].values())
+    d = report["diversity"]
+    for k in ("F_ave", "movement_time"):  # non-zero, and of the order of one subject's spread
+        assert 1 / 3 <= d[f"{k}_sd_sim"] / d[f"{k}_sd_data_within_subject"] <= 3
+    for fid in (4, 6):
+        cfg = comanip.compose(["agent=ann", "human=cvae", f"id={fid}"])
+        per = measure(cfg, run_episodes(cfg, 60, seed=3))
+        assert np.mean([e["success"] for e in per]) >= 0.9

@@ -19,8 +19,9 @@ def test_sim_deploy_keeps_125_hz_parks_and_writes_a_trial(intent_checkpoint, tmp
             "robot=sim",
             f"intent.checkpoint={intent_checkpoint}",
             "deploy.duration=5",
-            # this shared VM's own sleep overshoots by > 5 ms ~2 % of the time (README): the
-            # watchdog is loosened and missed deadlines are bounded rather than required zero
+            # on this shared VM the hypervisor deschedules the CPU for 5-70 ms ~2 % of ticks,
+            # SCHED_FIFO or not (README): the watchdog is loosened and missed deadlines are
+            # bounded rather than required zero
             "deploy.watchdog=0.25",
         ]
     )
@@ -52,3 +53,33 @@ def test_watchdog_stops_when_the_sensor_goes_silent(tmp_path):
     assert report["stop_reason"] == "sensor silent"
     # 0.5 s of answers, then at most the timeout (50 ms) of held values
     assert 0.5 <= report["ticks"] * 0.008 <= 0.5 + 0.05 + 0.02  # ticks, not wall time
+
+
+def test_realtime_is_undone_after_the_loop_and_a_refusal_is_only_a_notice(monkeypatch):
+    import os
+
+    from comanip.deploy import realtime
+
+    before = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+    with realtime(10, lock_memory=False, say=lambda m: None) as granted:
+        inside = os.sched_getscheduler(0)
+    assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
+    assert inside == (os.SCHED_FIFO if granted else before[0])
+
+    def refuse(*args):
+        raise PermissionError(1, "Operation not permitted")
+
+    said = []
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    with realtime(10, lock_memory=False, say=said.append) as granted:
+        pass
+    assert granted == [] and "refused" in said[0]
+
+
+def test_cpu_steal_is_read_on_linux():
+    import sys
+
+    from comanip.deploy import cpu_steal_seconds
+
+    steal = cpu_steal_seconds()
+    assert (steal is None) if not sys.platform.startswith("linux") else steal >= 0.0

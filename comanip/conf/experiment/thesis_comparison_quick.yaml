@@ -1,16 +1,18 @@
 # @package _global_
-# The same outputs as thesis_comparison in about five minutes from a fresh cache: a shorter
-# fit of the learned person and the estimator, 1000 training episodes per agent, fewer
-# episodes per cell. For a look at the pipeline, not for the numbers.
+# The same outputs as thesis_comparison in under five minutes from a fresh cache (measured
+# 4 min on 2 cores): a short fit of the learned person and the estimator, 256 training
+# episodes per agent, fewer episodes per cell. A look at the pipeline, not at the numbers.
 #     python -m comanip.evaluate experiment=thesis_comparison_quick
 defaults:
   - thesis_comparison
 agent:
-  episodes: 1000
-  envs: 64
+  episodes: 256
+  envs: 128
   updates_per_batch: 32
+train:
+  final_eval_episodes: 64
 human:
-  epochs: 6
+  epochs: 3
   rollout_epochs: 1
 intent:
   epochs: 25

@@ -1,0 +1,35 @@
+"""What a trained agent is cached under: everything it was trained with, nothing else."""
+
+from __future__ import annotations
+
+import torch
+
+import comanip
+from comanip.agents import training_key
+from comanip.checkpoints import save_checkpoint
+from comanip.cvae import CVAE, fit_settings
+
+
+def person(path, seed: int):
+    torch.manual_seed(seed)
+    cfg = comanip.compose(["human=cvae"])
+    m = CVAE(40, [8, 16], 5, 8, 32, condition_on_id=True, condition_on_gain=True)
+    save_checkpoint(path, "human", m.state_dict(), {"config": fit_settings(cfg)})
+    return path
+
+
+def test_training_key_follows_the_person_and_how_it_is_simulated(tmp_path, intent_checkpoint):
+    a, b = person(tmp_path / "a.pt", 0), person(tmp_path / "b.pt", 1)
+
+    def key(*extra, human=a):
+        return training_key(comanip.compose([
+            "agent=ddqn", "human=cvae", f"human.checkpoint={human}",
+            f"intent.checkpoint={intent_checkpoint}", "reward.scalers=none", *extra,
+        ]))  # fmt: skip
+
+    base = key()
+    assert key() == base and key("eval.episodes=7", "train.progress=false") == base
+    changed = [key(human=b), key("human.xi_0=0.5"), key("human.xi_lambda=0.1"),
+               key("human.force_limit=100"), key("seed=1"), key("id=4"), key("reward.w=0.5"),
+               key("agent.lr=0.001")]  # fmt: skip
+    assert base not in changed and len(set(changed)) == len(changed)
