@@ -254,61 +254,65 @@ def paired(episodes: list[dict], a: str, b: str, key: str, n_boot: int, confiden
 
 
 # --------------------------------------------------------------------------- claims
+def _verdict(holds: bool, clear: bool) -> str:
+    """``holds``: the point estimates say so; ``clear``: so do the 95 % intervals."""
+    return "reproduced" if holds and clear else "inconclusive" if holds else "not reproduced"
+
+
 def claims(rows: list[dict], pairs: list[dict]) -> list[dict]:
     """The thesis' claims, checked per (human, id) on the pooled rows at fault level 0 (or
-    the lowest level of the grid)."""
+    the lowest level of the grid). A claim is *reproduced* when the means say so and the
+    intervals separate (bootstrap intervals of the rows, or the paired ANN+DDQN - ANN-only
+    interval), *inconclusive* when only the means say so, else *not reproduced*."""
     pooled = [r for r in rows if r["train_seed"] in ("", "all")]
     level = min(r["fault_level"] for r in pooled)
     by: dict[tuple, dict[str, dict]] = {}
     for r in pooled:
         if r["fault_level"] == level:
             by.setdefault((r["human"], r["id"]), {})[r["controller"]] = r
+    cost_pairs = {(p["human"], p["id"]): p for p in pairs
+                  if p["key"] == "cost" and p["fault_level"] == level}  # fmt: skip
     out = []
+
+    def line(human, fid, claim, verdict, detail):
+        out.append({"human": human, "id": fid, "claim": claim, "verdict": verdict,
+                    "reproduced": verdict == "reproduced", "detail": detail})  # fmt: skip
+
     for (human, fid), cs in sorted(by.items()):
-
-        def line(claim, ok, detail, human=human, fid=fid):
-            out.append({"human": human, "id": fid, "claim": claim, "reproduced": ok,
-                        "detail": detail})  # fmt: skip
-
-        fixed = [c for c in cs if c.startswith("fixed_")]
+        listed = [c for c in ORDER if c in cs]
+        fixed = [c for c in listed if c.startswith("fixed_")]
         adaptive = [c for c in ("ann", "ddqn") if c in cs]
         if "ddqn" in cs and len(cs) > 1:
-            best = min(cs, key=lambda c: cs[c]["cost"])
-            line(
-                "ANN+DDQN has the lowest total cost",
-                best == "ddqn",
-                ", ".join(f"{c} {cs[c]['cost']:.4f}" for c in ORDER if c in cs),
-            )
+            others = [c for c in listed if c != "ddqn"]
+            holds = all(cs["ddqn"]["cost"] < cs[c]["cost"] for c in others)
+            pair = cost_pairs.get((human, fid))
+            clear = all(cs["ddqn"]["cost_hi"] < cs[c]["cost_lo"] for c in others if c != "ann")
+            if "ann" in cs:  # against ANN-only, the paired interval (episode by episode)
+                clear = clear and pair is not None and pair["hi"] < 0
+            line(human, fid, "ANN+DDQN has the lowest total cost", _verdict(holds, clear),
+                 ", ".join(f"{c} {cs[c]['cost']:.4f}" for c in listed))  # fmt: skip
         if adaptive and fixed:
-            ok = max(cs[c]["effort"] for c in adaptive) < min(cs[c]["effort"] for c in fixed)
-            line(
-                "adaptive controllers need the least effort",
-                ok,
-                ", ".join(f"{c} {cs[c]['effort']:.2f} J" for c in ORDER if c in cs),
+            holds = max(cs[c]["effort"] for c in adaptive) < min(cs[c]["effort"] for c in fixed)
+            clear = max(cs[c]["effort_hi"] for c in adaptive) < min(
+                cs[c]["effort_lo"] for c in fixed
             )
+            line(human, fid, "adaptive controllers need the least effort",
+                 _verdict(holds, clear),
+                 ", ".join(f"{c} {cs[c]['effort']:.2f} J" for c in listed))  # fmt: skip
         if {"fixed_min", "fixed_nom"} <= set(cs) and len(cs) > 2:
-            two = sorted(cs, key=lambda c: cs[c]["jerk"])[:2]
-            line(
-                "fixed min/nom give the least jerk",
-                set(two) == {"fixed_min", "fixed_nom"},
-                ", ".join(f"{c} {cs[c]['jerk']:.3g}" for c in ORDER if c in cs),
-            )
-    for human in sorted({p["human"] for p in pairs}):
-        d = {p["id"]: p for p in pairs if p["human"] == human and p["key"] == "cost"
-             and p["fault_level"] == level}  # fmt: skip
-        if 4 in d and 6 in d:
-            ok = -d[6]["mean"] > -d[4]["mean"]
-            out.append(
-                {
-                    "human": human,
-                    "id": "4 vs 6",
-                    "claim": "the advantage of ANN+DDQN over ANN-only grows at ID 6",
-                    "reproduced": bool(ok),
-                    "detail": f"cost ddqn - ann: ID 4 {d[4]['mean']:+.4f} "
-                    f"[{d[4]['lo']:+.4f}, {d[4]['hi']:+.4f}], ID 6 "
-                    f"{d[6]['mean']:+.4f} [{d[6]['lo']:+.4f}, {d[6]['hi']:+.4f}]",
-                }
-            )
+            rest = [c for c in listed if c not in ("fixed_min", "fixed_nom")]
+            two = ("fixed_min", "fixed_nom")
+            holds = max(cs[c]["jerk"] for c in two) < min(cs[c]["jerk"] for c in rest)
+            clear = max(cs[c]["jerk_hi"] for c in two) < min(cs[c]["jerk_lo"] for c in rest)
+            line(human, fid, "fixed min/nom give the least jerk", _verdict(holds, clear),
+                 ", ".join(f"{c} {cs[c]['jerk']:.3g}" for c in listed))  # fmt: skip
+    for human in sorted({h for h, _ in cost_pairs}):
+        d4, d6 = cost_pairs.get((human, 4)), cost_pairs.get((human, 6))
+        if d4 and d6:  # the advantage is -(ddqn - ann); at ID 6 it must exceed ID 4's
+            line(human, "4 vs 6", "the advantage of ANN+DDQN over ANN-only grows at ID 6",
+                 _verdict(d6["mean"] < d4["mean"], d6["hi"] < d4["lo"]),
+                 f"cost ddqn - ann: ID 4 {d4['mean']:+.4f} [{d4['lo']:+.4f}, {d4['hi']:+.4f}], "
+                 f"ID 6 {d6['mean']:+.4f} [{d6['lo']:+.4f}, {d6['hi']:+.4f}]")  # fmt: skip
     return out
 
 
@@ -494,9 +498,8 @@ def report(run_dir: Path, rows, pairs, found, figures, cfg) -> Path:
     if found:
         lines += ["", "## The thesis' claims, here", ""]
         for c in found:
-            verdict = "reproduced" if c["reproduced"] else "NOT reproduced"
             lines.append(
-                f"- {c['human']}, ID {c['id']}: *{c['claim']}*: **{verdict}** ({c['detail']})"
+                f"- {c['human']}, ID {c['id']}: *{c['claim']}*: **{c['verdict']}** ({c['detail']})"
             )
     lines += ["", "## Figures", ""] + [f"![{f}]({f})" for f in figures]
     path = Path(run_dir) / "report.md"

@@ -53,10 +53,7 @@ def run_comparison(cfg: DictConfig, run_dir: Path) -> list[dict]:
             f"seed {r['train_seed'] or '-':<4} " + "  ".join(f"{k} {r[k]:.4g}" for k in cols)
         )
     for c in out["claims"]:
-        print(
-            f"{'reproduced' if c['reproduced'] else 'NOT reproduced'}: {c['human']}, ID "
-            f"{c['id']}: {c['claim']} ({c['detail']})"
-        )
+        print(f"{c['verdict']}: {c['human']}, ID {c['id']}: {c['claim']} ({c['detail']})")
     log.info("wrote %s", run_dir / "report.md")
     return out["rows"]
 

@@ -12,7 +12,7 @@ import torch
 import comanip
 from comanip.agents import fit_obs_norm, make_ddqn_policy, policy_manifest
 from comanip.checkpoints import save_checkpoint
-from comanip.comparison import bootstrap_ci
+from comanip.comparison import bootstrap_ci, claims
 from comanip.evaluate import run
 
 
@@ -75,3 +75,37 @@ def test_quick_comparison_has_the_full_comparisons_cells():
     for key in ("controllers", "ids", "humans", "train_seeds"):
         assert list(quick.eval[key]) == list(full.eval[key])
     assert quick.agent.episodes < full.agent.episodes and quick.agent.kind == "ddqn"
+
+
+def _row(controller, fid, cost, effort, jerk, half=0.01):
+    r = {"controller": controller, "human": "cvae", "id": fid, "fault_level": 0.0,
+         "train_seed": "all" if controller == "ddqn" else ""}  # fmt: skip
+    for k, v in (("cost", cost), ("effort", effort), ("jerk", jerk)):
+        r.update({k: v, f"{k}_lo": v - half * v, f"{k}_hi": v + half * v})
+    return r
+
+
+def _pair(fid, mean, half):
+    return {"human": "cvae", "id": fid, "fault_level": 0.0, "a": "ddqn", "b": "ann", "pairs": 50,
+            "key": "cost", "mean": mean, "lo": mean - half, "hi": mean + half}  # fmt: skip
+
+
+def test_claims_need_separated_intervals_to_count_as_reproduced():
+    rows = [_row("fixed_min", 4, 0.30, 20.0, 1.0), _row("fixed_nom", 4, 0.25, 10.0, 2.0),
+            _row("fixed_max", 4, 0.28, 5.0, 8.0), _row("ann", 4, 0.20, 6.0, 4.0),
+            _row("ddqn", 4, 0.18, 5.5, 3.0)]  # fmt: skip
+    rows += [dict(r, id=6) for r in rows]
+    rows[-1] = _row("ddqn", 6, 0.15, 5.0, 3.0)
+    verdicts = {(c["id"], c["claim"].split()[0]): c["verdict"]
+                for c in claims(rows, [_pair(4, -0.02, 0.005), _pair(6, -0.05, 0.03)])}  # fmt: skip
+    assert verdicts[(4, "ANN+DDQN")] == "reproduced"
+    # fixed_max needs less effort than both adaptive controllers
+    assert verdicts[(4, "adaptive")] == "not reproduced"
+    assert verdicts[(4, "fixed")] == "reproduced"
+    # -0.05 vs -0.02, but the ID 6 interval [-0.08, -0.02] overlaps ID 4's [-0.025, -0.015]
+    assert verdicts[("4 vs 6", "the")] == "inconclusive"
+    tied = claims(rows, [_pair(4, -0.01, 0.03), _pair(6, -0.05, 0.001)])
+    found = {(c["id"], c["claim"].split()[0]): c for c in tied}
+    assert found[(4, "ANN+DDQN")]["verdict"] == "inconclusive"  # the paired interval spans 0
+    assert not found[(4, "ANN+DDQN")]["reproduced"]
+    assert found[("4 vs 6", "the")]["verdict"] == "reproduced"
