@@ -136,6 +136,8 @@ def training_key(cfg: DictConfig) -> str:
     reward = make_reward(cfg)
     parts["reward"] = {"w": reward.w, "scalers": reward.scalers.to_dict() if reward.scalers else
                        [reward.effort_scale, reward.jerk_scale]}  # fmt: skip
+    if reward.time_cost:  # only when set, so agents trained with the thesis' reward keep their key
+        parts["reward"]["time_cost"] = reward.time_cost
     if cfg.human.kind == "cvae":  # the fitted model and how it is simulated
         h = cfg.human
         parts["human"] = [_file_hash(resolve_human_checkpoint(cfg)), float(h.xi_0),

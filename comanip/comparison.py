@@ -259,6 +259,20 @@ def _verdict(holds: bool, clear: bool) -> str:
     return "reproduced" if holds and clear else "inconclusive" if holds else "not reproduced"
 
 
+def _parks_less(cs: dict[str, dict], others: list[str]) -> str:
+    """The cost has no term for the task: say so when ANN+DDQN parks less often, its rate
+    more than 5 points below the interval of the most reliable other controller (with three
+    training seeds its own interval is too wide to ask for separation)."""
+    best = max(others, key=lambda c: cs[c].get("success_rate", float("nan")))
+    ddqn, rival = cs["ddqn"], cs[best]
+    if not ddqn.get("success_rate", 1.0) < rival.get("success_rate_lo", float("nan")) - 0.05:
+        return ""
+    return (
+        f"; but ANN+DDQN parks in {ddqn['success_rate']:.0%} of episodes, {best} in "
+        f"{rival['success_rate']:.0%}: the cost averages the chunks of a cart left standing"
+    )
+
+
 def claims(rows: list[dict], pairs: list[dict]) -> list[dict]:
     """The thesis' claims, checked per (human, id) on the pooled rows at fault level 0 (or
     the lowest level of the grid). A claim is *reproduced* when the means say so and the
@@ -290,7 +304,8 @@ def claims(rows: list[dict], pairs: list[dict]) -> list[dict]:
             if "ann" in cs:  # against ANN-only, the paired interval (episode by episode)
                 clear = clear and pair is not None and pair["hi"] < 0
             line(human, fid, "ANN+DDQN has the lowest total cost", _verdict(holds, clear),
-                 ", ".join(f"{c} {cs[c]['cost']:.4f}" for c in listed))  # fmt: skip
+                 ", ".join(f"{c} {cs[c]['cost']:.4f}" for c in listed)
+                 + _parks_less(cs, others))  # fmt: skip
         if adaptive and fixed:
             holds = max(cs[c]["effort"] for c in adaptive) < min(cs[c]["effort"] for c in fixed)
             clear = max(cs[c]["effort_hi"] for c in adaptive) < min(

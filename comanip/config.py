@@ -306,6 +306,9 @@ class RewardConfig:
     # or none: the fixed scales below (P / effort_scale, J / jerk_scale)
     effort_scale: float = 2.0  # J (N m) per chunk mapped to 1, only with scalers=none
     jerk_scale: float = 1.0  # (m/s^3)^2 s per chunk mapped to 1, only with scalers=none
+    time_cost: float = 0.0  # not in the thesis: added to every chunk before the episode ends,
+    # in the reward only (the reported cost stays the thesis'). 0: the thesis' reward, which
+    # does not mind a cart that is never parked (see README, "Layer two")
 
     def validate(self) -> None:
         if isinstance(self.w, str):
@@ -317,6 +320,7 @@ class RewardConfig:
             _check(0.0 <= float(self.w) <= 1.0, "w", f"must be in [0, 1], got {self.w}")
         _check(bool(self.scalers), "scalers", "auto, none or the path of a pareto.json")
         _positive(self, "effort_scale", "jerk_scale")
+        _check(self.time_cost >= 0, "time_cost", f"must be >= 0, got {self.time_cost}")
 
 
 # --------------------------------------------------------------------------- agent

@@ -13,7 +13,8 @@ at once. Each tick:
 
 The agent observes the last ``env.obs_ticks`` ticks of (v, F_h, G_H, K_HII), picks a multiplier
 index and is rewarded -(w P_s + (1 - w) J_s) over the chunk, P_s and J_s the chunk's effort and
-jerk through the Pareto scalers (:func:`comanip.pareto.make_reward`). Per episode the env also
+jerk through the Pareto scalers (:func:`comanip.pareto.make_reward`), minus ``reward.time_cost``
+per chunk (0, the thesis, by default). Per episode the env also
 reports the means of P_s and J_s over its chunks and their cost (``episode_*``). Episodes
 that end mid-chunk stop counting (their state keeps evolving but nothing of it is recorded or
 rewarded); TorchRL resets them through ``"_reset"``.
@@ -235,7 +236,7 @@ class CoManipEnv(EnvBase):
         sim["effort_scaled"] += Ps * counted
         sim["jerk_scaled"] += Js * counted
         sim["chunks"] += counted.long()
-        cost = self.reward.combine(Ps, Js) * counted
+        cost = (self.reward.combine(Ps, Js) + self.reward.time_cost) * counted
         out = self._output(-cost, mask_done=sim["done"])
         out["P"], out["J"] = P, J
         return out
@@ -286,7 +287,8 @@ class CoManipEnv(EnvBase):
                 "episode_effort_scaled": Ps,
                 "episode_jerk_scaled": Js,
                 "episode_cost": self.reward.combine(Ps, Js),
-                "episode_return": -self.reward.combine(sim["effort_scaled"], sim["jerk_scaled"]),
+                "episode_return": -self.reward.combine(sim["effort_scaled"], sim["jerk_scaled"])
+                - self.reward.time_cost * sim["chunks"],
                 "episode_chunks": sim["chunks"].clone(),
                 "reward": reward[:, None],
                 "done": mask_done.clone()[:, None],

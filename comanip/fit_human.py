@@ -28,7 +28,7 @@ from omegaconf import DictConfig, OmegaConf  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
 from comanip.analysis import COLORS, PROFILE_POINTS, normalized_profile, trial_metrics  # noqa: E402
-from comanip.checkpoints import save_checkpoint  # noqa: E402
+from comanip.checkpoints import load_checkpoint, save_checkpoint  # noqa: E402
 from comanip.config import validate  # noqa: E402
 from comanip.cvae import CHANNELS, build, cache_path, fit_settings, kl_divergence, step  # noqa: E402
 from comanip.data import TrialStore, resolve_store  # noqa: E402
@@ -176,10 +176,23 @@ def fit_model(
                        "std": model.std.tolist()},
         "val_recon_rmse_N": metrics["val_recon_rmse_N"],
     }  # fmt: skip
-    if cache_to is not None:
+    if cache_to is not None:  # its metrics beside it, whoever asked for the fit
+        write_json(Path(cache_to).with_suffix(".json"), metrics)
         save_checkpoint(cache_to, "human", model.state_dict(), manifest)
     metrics["manifest"] = manifest
     return model, metrics
+
+
+def cached_metrics(path: Path) -> dict:
+    """The metrics a cached fit wrote beside its checkpoint; for a checkpoint without them
+    (a cache from before they were written on every fit), what its manifest keeps."""
+    side = path.with_suffix(".json")
+    if side.exists():
+        return json.loads(side.read_text())
+    _, manifest = load_checkpoint(path, "human")
+    log.warning("no metrics beside %s: only the manifest's validation RMSE is known", path)
+    return {"val_recon_rmse_N": manifest["val_recon_rmse_N"], "val_kl": float("nan"),
+            "epochs_run": 0, "data_hash": manifest["data_hash"]}  # fmt: skip
 
 
 # --------------------------------------------------------------------------- closed loop
@@ -434,11 +447,9 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     cached = cache_path(cfg, store.data_hash)
     if cached.exists():  # the same data and settings were fitted before: reuse, say so
         log.info("C-VAE person for this data and settings is in the cache: %s", cached)
-        public = json.loads(cached.with_suffix(".json").read_text())
     else:
-        _, metrics = fit_model(cfg, store, cache_to=cached)
-        public = {k: v for k, v in metrics.items() if k != "manifest"}
-        write_json(cached.with_suffix(".json"), public)
+        fit_model(cfg, store, cache_to=cached)
+    public = cached_metrics(cached)
     shutil.copyfile(cached, run_dir / "human.pt")
     write_json(run_dir / "human_metrics.json", public)
     print(

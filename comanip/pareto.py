@@ -158,6 +158,7 @@ class Reward:
     scalers: Scalers | None
     effort_scale: float = 1.0
     jerk_scale: float = 1.0
+    time_cost: float = 0.0  # per chunk before the episode ends, in the reward only
 
     def scaled(self, P, J):
         if self.scalers is None:
@@ -213,11 +214,12 @@ def make_reward(cfg, say=print) -> Reward:
     """The reward ``cfg.reward`` describes (resolving the Pareto analysis when it needs one)."""
     r = cfg.reward
     if r.scalers == "none":
-        return Reward(float(r.w), None, float(r.effort_scale), float(r.jerk_scale))
+        return Reward(float(r.w), None, float(r.effort_scale), float(r.jerk_scale),
+                      float(r.time_cost))  # fmt: skip
     path = resolve_analysis(cfg, say=say)
     found = _read(str(path), path.stat().st_mtime)
     w = found["w"] if r.w == "auto" else float(r.w)
-    return Reward(w, found["scalers"])
+    return Reward(w, found["scalers"], time_cost=float(r.time_cost))
 
 
 # --------------------------------------------------------------------------- the command

@@ -109,3 +109,15 @@ def test_claims_need_separated_intervals_to_count_as_reproduced():
     assert found[(4, "ANN+DDQN")]["verdict"] == "inconclusive"  # the paired interval spans 0
     assert not found[(4, "ANN+DDQN")]["reproduced"]
     assert found[("4 vs 6", "the")]["verdict"] == "reproduced"
+
+
+def test_lowest_cost_claim_says_when_the_agent_parks_less():
+    rows = [_row("fixed_nom", 6, 0.25, 10.0, 2.0), _row("ann", 6, 0.20, 6.0, 4.0),
+            _row("ddqn", 6, 0.10, 5.5, 3.0)]  # fmt: skip
+    for r, rate in zip(rows, (1.0, 1.0, 0.3), strict=True):
+        r.update(success_rate=rate, success_rate_lo=rate - 0.05, success_rate_hi=rate + 0.05)
+    (line,) = [c for c in claims(rows, [_pair(6, -0.1, 0.01)]) if c["claim"].startswith("ANN")]
+    assert line["verdict"] == "reproduced" and "parks in 30% of episodes" in line["detail"]
+    rows[2].update(success_rate=0.97, success_rate_lo=0.92, success_rate_hi=1.0)
+    (line,) = [c for c in claims(rows, [_pair(6, -0.1, 0.01)]) if c["claim"].startswith("ANN")]
+    assert "parks" not in line["detail"]  # 3 points below the others: nothing to say

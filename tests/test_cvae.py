@@ -150,6 +150,15 @@ def test_fit_human_command_on_a_small_store(tmp_path):
     for fig in ("fig_fidelity_profiles.png", "fig_fidelity_metrics.png"):
         assert (tmp_path / fig).stat().st_size > 10_000
     assert report["human_metrics"]["epochs_run"] == 2
+    # the fit cached its metrics beside its checkpoint; a cache without them still reports
+    from comanip.cvae import resolve_human_checkpoint
+
+    cached = resolve_human_checkpoint(cfg)
+    assert json.loads(cached.with_suffix(".json").read_text())["epochs_run"] == 2
+    cached.with_suffix(".json").unlink()
+    (tmp_path / "again").mkdir()
+    again = fit_human(cfg, tmp_path / "again")
+    assert again["human_metrics"]["val_recon_rmse_N"] == metrics["val_recon_rmse_N"]
 
 
 @pytest.fixture(scope="module")

@@ -125,3 +125,23 @@ def test_recorded_d2t_and_force_consistency(cfg):
     n = int(env.episode_info()["length"].min())
     assert torch.allclose(tr["d2t"][:, :n], cfg.task.D - tr["x"][:, :n])
     assert torch.all(tr["K_HII"][:, :n] == 0)  # intent=none
+
+
+def test_time_cost_charges_every_chunk_before_the_end_and_leaves_the_cost_alone():
+    def run(*extra):
+        cfg = comanip.compose(["agent=fixed_nom", "id=4", "reward.scalers=none", *extra])
+        env = comanip.make_env(cfg, batch_size=3, seed=5)
+        td, rewards = env.reset(), []
+        while True:
+            td = env.step(act(td, 3))["next"]
+            rewards.append(td["reward"][:, 0].clone())
+            if td["done"].all():
+                return torch.stack(rewards), td
+
+    r0, end0 = run()
+    r1, end1 = run("reward.time_cost=0.25")
+    counted = end0["episode_chunks"]  # chunks before each episode ended
+    alive = torch.arange(len(r0))[:, None] < counted[None, :]
+    assert torch.allclose(r1, r0 - 0.25 * alive.float(), atol=1e-6)
+    assert torch.equal(end1["episode_cost"], end0["episode_cost"])  # the thesis' cost
+    assert torch.allclose(end1["episode_return"], r1.sum(0), atol=1e-4)
