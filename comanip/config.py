@@ -426,9 +426,11 @@ class SafetyConfig:
     force_range: float = 500.0  # N: a sensed |F_h| beyond it is a sensor fault
     velocity_range: float = 5.0  # m/s: a sensed |v| beyond it is a sensor fault
     fault_ramp: float = 1.0  # per second: G_H ramps towards G_nom during a fault
+    max_fault_time: float = 0.2  # s of consecutive sensor faults before the robot stops
 
     def validate(self) -> None:
-        _positive(self, "rate_limit", "v_limit", "force_range", "velocity_range", "fault_ramp")
+        _positive(self, "rate_limit", "v_limit", "force_range", "velocity_range", "fault_ramp",
+                  "max_fault_time")  # fmt: skip
         _check(self.passivity_relax >= 1.0, "passivity_relax", "must be >= 1 (1 = the bound)")
         _check(self.v_moving >= 0, "v_moving", "must be >= 0")
 
@@ -574,9 +576,11 @@ class SimRobotConfig:
     """The simulator in wall-clock time (the configured person pushes the cart)."""
 
     kind: str = "sim"
+    max_speed: float = 0.6  # m/s, as the UR driver's clamp
 
     def validate(self) -> None:
         _check(self.kind == "sim", "kind", "must be 'sim' for this schema")
+        _positive(self, "max_speed")
 
 
 @dataclass
@@ -600,10 +604,14 @@ class URRobotConfig:
 class SimSensorConfig:
     kind: str = "sim"
     silent_after: float = 0.0  # s: the sensor stops answering (watchdog tests); 0 = never
+    # [[time s, value N], ...]: readings replaced at those times (nan, 1e6: a broken sensor)
+    glitches: list[list[float]] = field(default_factory=list)
 
     def validate(self) -> None:
         _check(self.kind == "sim", "kind", "must be 'sim' for this schema")
         _check(self.silent_after >= 0, "silent_after", "must be >= 0")
+        for g in self.glitches:
+            _check(len(g) == 2 and g[0] >= 0, "glitches", "pairs [time s >= 0, value N]")
 
 
 @dataclass

@@ -36,8 +36,9 @@ import hydra
 import numpy as np
 from omegaconf import DictConfig
 
-from comanip.config import validate
+from comanip.config import ConfigError, validate
 from comanip.runtime import Controller
+from comanip.runtime_build import reference_spec
 from comanip.utils import run_command, seed_everything, write_json
 
 log = logging.getLogger(__name__)
@@ -63,6 +64,15 @@ class Robot(Protocol):
     def stop(self) -> None: ...
 
     def close(self) -> None: ...
+
+
+def clamp_speed(v_ref: float, max_speed: float) -> float:
+    """The speed a driver may send: finite first (NaN or inf -> 0, never the limit, since
+    ``max(-m, min(m, nan))`` is ``m``), then within ``+-max_speed``."""
+    v = float(v_ref)
+    if not math.isfinite(v):
+        return 0.0
+    return max(-max_speed, min(max_speed, v))
 
 
 # --------------------------------------------------------------------------- simulation
@@ -105,24 +115,30 @@ class SimWorld:
 
 
 class SimSensor:
-    """The simulated person's force; silent (None) after ``silent_after`` s, if set."""
+    """The simulated person's force; silent (None) after ``silent_after`` s, if set;
+    ``glitches`` [(time s, value N), ...] replace the reading at those times (a NaN, a 1e6 N
+    spike: what a broken sensor or cable sends)."""
 
-    def __init__(self, world: SimWorld, silent_after: float, dt: float):
+    def __init__(self, world: SimWorld, silent_after: float, dt: float,
+                 glitches: list[tuple[float, float]] = ()):  # fmt: skip
         self.world, self.silent_after, self.dt = world, silent_after, dt
+        self.glitches = {int(round(t / dt)): float(value) for t, value in glitches}
 
     def read(self) -> float | None:
         if self.silent_after > 0 and self.world.tick * self.dt >= self.silent_after:
             return None
-        return self.world.force()
+        force = self.world.force()
+        return self.glitches.get(self.world.tick, force)
 
     def close(self) -> None:
         pass
 
 
 class SimRobot:
-    def __init__(self, world: SimWorld):
-        self.world = world
+    def __init__(self, world: SimWorld, max_speed: float):
+        self.world, self.max_speed = world, max_speed
         self.G_H = 1.0
+        self.sent: list[float] = []  # every speed command, as the robot got it
 
     def velocity(self) -> float:
         return float(self.world.sim["v"][0])
@@ -131,9 +147,12 @@ class SimRobot:
         return float(self.world.sim["x"][0])
 
     def speed(self, v_ref: float) -> None:
-        self.world.advance(v_ref, self.G_H)
+        v = clamp_speed(v_ref, self.max_speed)
+        self.sent.append(v)
+        self.world.advance(v, self.G_H)
 
     def stop(self) -> None:
+        self.sent.append(0.0)
         self.world.advance(0.0, self.G_H)
 
     def close(self) -> None:
@@ -164,8 +183,11 @@ class URRobot:
         return float(self.receive.getActualTCPPose()[self.axis])
 
     def speed(self, v_ref: float) -> None:
+        if not math.isfinite(float(v_ref)):  # never clamp a NaN: it would become max speed
+            self.stop()
+            return
         twist = [0.0] * 6
-        twist[self.axis] = max(-self.max_speed, min(self.max_speed, v_ref))
+        twist[self.axis] = clamp_speed(v_ref, self.max_speed)
         self.control.speedL(twist, self.acceleration, self.dt)
 
     def stop(self) -> None:
@@ -298,6 +320,9 @@ def control_loop(ctrl: Controller, robot, sensor, dt: float, duration: float,
             for key, value in (("t", k * dt), ("x", robot.position()), ("v", v), ("F_h", F),
                                ("G_H", G), ("v_ref", v_ref)):  # fmt: skip
                 rec[key].append(value)
+            if stop:  # a latched stop ends the trial: the robot holds still
+                stop_reason = f"shield stop: {ctrl.stop_reason}"
+                break
             if done():
                 stop_reason = "trial finished"
                 break
@@ -325,7 +350,8 @@ def control_loop(ctrl: Controller, robot, sensor, dt: float, duration: float,
         "missed_deadlines": missed,
         "latency_us": {q: float(np.percentile(lat, p)) if lat.size else float("nan")
                        for q, p in (("median", 50), ("p99", 99), ("p999", 99.9), ("max", 100))},
-        "shield": {"clips": ctrl.clips, "faults": ctrl.faults, "stops": ctrl.stops},
+        "shield": {"clips": ctrl.clips, "faults": ctrl.faults, "stops": ctrl.stops,
+                   "stop_reason": ctrl.stop_reason or None},
     }  # fmt: skip
     record = {k: np.asarray(vals[:n], dtype=np.float32) for k, vals in rec.items()}
     return {"record": record, "report": report}
@@ -346,14 +372,15 @@ def make_parts(cfg: DictConfig):
     r, s = cfg.robot, cfg.sensor
     world = SimWorld(cfg, int(cfg.seed)) if r.kind == "sim" else None
     if r.kind == "sim":
-        robot = SimRobot(world)
+        robot = SimRobot(world, float(r.max_speed))
     else:
         robot = URRobot(r.host, int(r.axis), float(r.acceleration), float(r.max_speed),
                         float(cfg.plant.dt))  # fmt: skip
     if s.kind == "sim":
         if world is None:
             raise ValueError("sensor=sim needs robot=sim (the simulated person pushes the cart)")
-        sensor = SimSensor(world, float(s.silent_after), float(cfg.plant.dt))
+        sensor = SimSensor(world, float(s.silent_after), float(cfg.plant.dt),
+                           [tuple(g) for g in s.glitches])  # fmt: skip
     else:
         sensor = NetFTSensor(s.host, int(s.axis), float(s.counts_per_force),
                              float(cfg.deploy.sensor_timeout), float(s.sign))  # fmt: skip
@@ -367,8 +394,10 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     seed_everything(int(cfg.seed))
     run_dir = Path(run_dir)
     d = cfg.deploy
-    ctrl = (Controller.from_export(d.controller) if d.controller != "auto"
-            else Controller.from_checkpoints(cfg))  # fmt: skip
+    if not cfg.safety.enabled:
+        raise ConfigError("safety.enabled", "deploy never runs without the shield")
+    ctrl = (Controller.from_export(d.controller, expect=reference_spec(cfg))
+            if d.controller != "auto" else Controller.from_checkpoints(cfg))  # fmt: skip
     world, robot, sensor = make_parts(cfg)
     if world is not None:
         robot.G_H = ctrl.G
@@ -391,6 +420,10 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     n = report["ticks"]
     success = bool(world.sim["success"][0]) if world is not None else None
     report["success"] = success
+    if world is not None:
+        sent = np.asarray(robot.sent, dtype=np.float64)
+        report["commands"] = {"sent": int(sent.size), "max_abs": float(np.abs(sent).max(initial=0)),
+                              "all_finite": bool(np.isfinite(sent).all())}  # fmt: skip
     if n:
         arrays = {k: rec[k] for k in ("t", "x", "v", "F_h", "G_H")}
         arrays["F_r"] = np.full(n, np.nan, dtype=np.float32)

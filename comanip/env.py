@@ -7,7 +7,8 @@ at once. Each tick:
     G_H   = schedule(I += c a K_HII dt)        (fixed-gain agents pin G_H)
     G_H   = shield(G_H, sensed F_h, v)         bounds, rate, passivity, faults, velocity stop
     F_h   = human(x, v seen a reaction delay ago, G_H)
-    x, v  = plant(G_H F_h)                     F_r from the cart's mass and rail friction
+    x, v  = plant(G_H F_h)                     F_r from the cart's mass and rail friction; a bad
+                                             force is held, a bad command latches a stop
     sensed F_h, v = faults(F_h, v)             what the controller sees next (faults=none: true)
     task: zone, hold, success, time limit;     effort and jerk accumulate
 
@@ -245,10 +246,9 @@ class CoManipEnv(EnvBase):
         sim = self.sim
         self.intent(sim)
         self.schedule(sim)
-        sim["G_H"], stop = self.shield(sim["shield"], sim["G_H"], sim["F_sensed"], sim["v_sensed"])
+        sim["G_H"], _ = self.shield(sim["shield"], sim["G_H"], sim["F_sensed"], sim["v_sensed"])
         self.human(sim, gen=self.rng)
-        x, v, a = self.plant.step(self.plant_state, sim["F_h"], sim["G_H"], stop=stop,
-                                  v_max=self.v_saturation)  # fmt: skip
+        x, v, a = self._actuate(sim["F_h"], sim["G_H"])
         sim["x"], sim["v"], sim["a"] = x, v, a
         sim["F_r"] = self.plant.robot_force(sim["F_h"], v, a)
         sim["F_sensed"], sim["v_sensed"] = self.faults(sim["faults"], sim["F_h"], v, self.rng)
@@ -266,6 +266,17 @@ class CoManipEnv(EnvBase):
         sim["tick"] = tick + active.long()
         sim["success"] |= success & active
         sim["done"] |= (success | truncated) & active
+
+    def _actuate(self, F_h: torch.Tensor, G_H: torch.Tensor):
+        """Force -> admittance -> velocity command -> robot, through the shield's guards: a
+        bad force sample never enters the admittance, a bad command never reaches the robot."""
+        shield = self.sim["shield"]
+        v_ref = self.plant.admittance(self.plant_state, G_H * self.shield.admit(shield, F_h))
+        v_ref, stop = self.shield.command(shield, v_ref)
+        v_ref = self.plant.halt(self.plant_state, v_ref, stop)
+        if self.v_saturation is not None:
+            v_ref = v_ref.clamp(-self.v_saturation, self.v_saturation)
+        return self.plant.step_robot(self.plant_state, v_ref)
 
     def _output(self, reward: torch.Tensor, mask_done: torch.Tensor) -> TensorDict:
         sim = self.sim

@@ -120,17 +120,26 @@ class Plant:
 
         ``stop`` (bool [B]) commands v_ref = 0 and clears the admittance (the shield's
         velocity stop); ``v_max`` saturates the velocity command (a robot's speed limit)."""
-        a_, b_, c_, d_ = self._adm
-        u = G_H * F_h
-        adm = state["adm"]
-        v_ref = c_ * adm[:, 0] + d_ * u
-        state["adm"] = a_ * adm + b_ * u[:, None]
+        v_ref = self.admittance(state, G_H * F_h)
         if stop is not None:
-            v_ref = torch.where(stop, torch.zeros_like(v_ref), v_ref)
-            state["adm"] = torch.where(stop[:, None], torch.zeros_like(adm), state["adm"])
+            v_ref = self.halt(state, v_ref, stop)
         if v_max is not None:
             v_ref = v_ref.clamp(-v_max, v_max)
         return self.step_robot(state, v_ref)
+
+    def admittance(self, state: dict[str, torch.Tensor], u: torch.Tensor) -> torch.Tensor:
+        """The admittance's velocity command for the scaled force ``u = G_H F_h`` (advances
+        its state)."""
+        a_, b_, c_, d_ = self._adm
+        adm = state["adm"]
+        state["adm"] = a_ * adm + b_ * u[:, None]
+        return c_ * adm[:, 0] + d_ * u
+
+    def halt(self, state: dict[str, torch.Tensor], v_ref: torch.Tensor,
+             stop: torch.Tensor) -> torch.Tensor:  # fmt: skip
+        """v_ref = 0 and a cleared admittance where ``stop`` (the shield's latch)."""
+        state["adm"] = torch.where(stop[:, None], torch.zeros_like(state["adm"]), state["adm"])
+        return torch.where(stop, torch.zeros_like(v_ref), v_ref)
 
     def step_robot(
         self, state: dict[str, torch.Tensor], v_ref: torch.Tensor

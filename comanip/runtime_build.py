@@ -58,3 +58,17 @@ def build_spec(cfg: DictConfig, intent: str | Path | None = None,
         arrays["q/loc"] = policy[0].loc.double().numpy()
         arrays["q/scale"] = policy[0].scale.double().numpy()
     return spec, arrays
+
+
+def reference_spec(cfg: DictConfig) -> dict:
+    """The plant and shield numbers of a config, to check an export against
+    (:meth:`comanip.runtime.Controller.from_export`)."""
+    from comanip.plant import make_plant
+    from comanip.safety import make_shield
+
+    p = cfg.plant
+    return {
+        "dt": float(p.dt), "G_min": float(p.G_min), "G_nom": float(p.G_nom),
+        "G_max": float(p.G_max), "admittance": list(make_plant(cfg)._adm),
+        "shield": asdict(make_shield(cfg).limits),
+    }  # fmt: skip

@@ -3,7 +3,8 @@
 Each tick the controller proposes a gain ``G_des``; the shield applies
 
 1. sensor check: a non-finite or out-of-range force or velocity is a *fault*: the gain holds
-   the last safe value and ramps towards ``G_nom`` at ``fault_ramp`` per second;
+   the last safe value and ramps towards ``G_nom`` at ``fault_ramp`` per second; a fault that
+   lasts longer than ``max_fault_time`` latches a stop;
 2. bounds: ``G`` clipped to ``[G_min, G_max]`` (a non-finite ``G_des`` holds the last gain);
 3. rate: ``|dG/dt| <= rate_limit``;
 4. passivity: the admittance ``m v' + b v = G F_h`` (ours: ``m = tau / K``, ``b = 1 / K``)
@@ -14,8 +15,18 @@ Each tick the controller proposes a gain ``G_des``; the shield applies
 5. velocity limit: ``|v| > v_limit`` latches a stop (the robot's ``v_ref = 0``) for the rest
    of the episode.
 
+Two guards sit on the actuator side and hold even with the shield switched off (they only
+replace what would otherwise be NaN or infinite):
+
+- :meth:`Shield.admit`: the force entering the admittance is the held last good sample when
+  the new one is non-finite or beyond ``force_range``; a finite force beyond the range (a
+  broken sensor or a collision, no person pushes that hard) latches a stop;
+- :meth:`Shield.command`: a non-finite velocity command, or one above ``v_limit``, latches a
+  stop; after a stop the command is 0.
+
 Every intervention is counted per episode: ``clips`` (the applied gain differs from the
-proposed one), ``faults`` (ticks with a bad sensor value), ``stops`` (velocity-limit latches).
+proposed one), ``faults`` (ticks with a bad sensor value), ``stops`` (latches), and the first
+latch's cause is kept in ``reason`` (an index into :data:`STOP_REASONS`).
 """
 
 from __future__ import annotations
@@ -25,6 +36,9 @@ from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDict
+
+STOP_REASONS = ("", "velocity limit", "force out of range", "sensor fault", "command limit")
+VELOCITY, FORCE, SENSOR, COMMAND = 1, 2, 3, 4
 
 
 @dataclass
@@ -36,11 +50,18 @@ class ShieldLimits:
     rate_limit: float  # 1/s
     passivity_rate: float  # 1/s: 2 b / m of the admittance, divided by the relax factor
     v_moving: float  # m/s: the passivity bound holds above this speed
-    v_limit: float  # m/s: stop above this speed
-    force_range: float  # N: |F_h| beyond it is a sensor fault
+    v_limit: float  # m/s: stop above this speed (sensed or commanded)
+    force_range: float  # N: |F_h| beyond it is a sensor fault, and stops the robot
     velocity_range: float  # m/s: |v| beyond it is a sensor fault
     fault_ramp: float  # 1/s towards G_nom during a fault
+    max_fault_ticks: int = 25  # consecutive faulty ticks before a stop latches
     enabled: bool = True
+
+
+def hold_last_good(x: torch.Tensor, last: torch.Tensor, limit: float) -> torch.Tensor:
+    """``x`` where it is finite and within ``limit``, else ``last``."""
+    ok = torch.isfinite(x) & (x.abs() <= limit)
+    return torch.where(ok, x, last)
 
 
 class Shield:
@@ -50,24 +71,32 @@ class Shield:
         self.limits = limits
 
     def initial_state(self, batch: int) -> TensorDict:
+        long = torch.zeros(batch, dtype=torch.long)
         return TensorDict(
             {
                 "G": torch.full((batch,), self.limits.G_nom),
                 "stop": torch.zeros(batch, dtype=torch.bool),
                 "fault": torch.zeros(batch, dtype=torch.bool),
-                "clips": torch.zeros(batch, dtype=torch.long),
-                "faults": torch.zeros(batch, dtype=torch.long),
-                "stops": torch.zeros(batch, dtype=torch.long),
+                "clips": long.clone(), "faults": long.clone(), "stops": long.clone(),
+                "reason": long.clone(), "fault_run": long.clone(),
+                "F_adm": torch.zeros(batch),  # the last good force that entered the admittance
             },
             batch_size=[batch],
-        )
+        )  # fmt: skip
 
     def reset(self, state: TensorDict, mask: torch.Tensor, G0: torch.Tensor) -> None:
         state["G"][mask] = G0
         for key in ("stop", "fault"):
             state[key][mask] = False
-        for key in ("clips", "faults", "stops"):
+        for key in ("clips", "faults", "stops", "reason", "fault_run", "F_adm"):
             state[key][mask] = 0
+
+    def _latch(self, state: TensorDict, breach: torch.Tensor, reason: int) -> None:
+        new = breach & ~state["stop"]
+        state["stops"] += new.long()
+        state["reason"] = torch.where(new, torch.full_like(state["reason"], reason),
+                                      state["reason"])  # fmt: skip
+        state["stop"] = state["stop"] | breach
 
     def __call__(self, state: TensorDict, G_des: torch.Tensor, F_h: torch.Tensor,
                  v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
@@ -90,14 +119,38 @@ class Shield:
             v_safe = torch.where(fault, torch.full_like(v, math.inf), v)  # unknown: moving
             floor = G_prev * math.exp(-L.passivity_rate * L.dt)
             G = torch.where(v_safe.abs() > L.v_moving, torch.maximum(G, floor), G)
-        breach = ~fault & (v.abs() > L.v_limit)
-        state["stops"] += (breach & ~state["stop"]).long()
-        state["stop"] = state["stop"] | breach
+        self._latch(state, ~fault & (v.abs() > L.v_limit), VELOCITY)
+        state["fault_run"] = torch.where(fault, state["fault_run"] + 1,
+                                         torch.zeros_like(state["fault_run"]))  # fmt: skip
+        self._latch(state, state["fault_run"] > L.max_fault_ticks, SENSOR)
         state["clips"] += (~fault & ((G - G_des).abs() > 1e-6) | ~torch.isfinite(G_des)).long()
         state["faults"] += fault.long()
         state["fault"] = fault
         state["G"] = G
         return G, state["stop"]
+
+    def admit(self, state: TensorDict, F_h: torch.Tensor) -> torch.Tensor:
+        """The force that may enter the admittance this tick (see the module docstring)."""
+        L = self.limits
+        F = hold_last_good(F_h, state["F_adm"], L.force_range)
+        state["F_adm"] = F
+        if L.enabled:
+            self._latch(state, torch.isfinite(F_h) & (F_h.abs() > L.force_range), FORCE)
+        return F
+
+    def command(self, state: TensorDict, v_ref: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """A velocity command that is finite, within ``v_limit`` and 0 after a stop, and the
+        stop flag (a command that breaks the limit latches it)."""
+        bad = ~torch.isfinite(v_ref)
+        breach = bad | (v_ref.abs() > self.limits.v_limit) if self.limits.enabled else bad
+        self._latch(state, breach, COMMAND)
+        stop = state["stop"]
+        return torch.where(stop | bad, torch.zeros_like(v_ref), v_ref), stop
+
+
+def stop_reason(state: TensorDict, i: int = 0) -> str:
+    """Why entry ``i`` stopped ('' if it did not)."""
+    return STOP_REASONS[int(state["reason"][i])]
 
 
 def make_shield(cfg) -> Shield:
@@ -109,5 +162,9 @@ def make_shield(cfg) -> Shield:
         rate_limit=float(s.rate_limit), passivity_rate=rate, v_moving=float(s.v_moving),
         v_limit=float(s.v_limit), force_range=float(s.force_range),
         velocity_range=float(s.velocity_range), fault_ramp=float(s.fault_ramp),
-        enabled=bool(s.enabled),
+        max_fault_ticks=max_fault_ticks(cfg), enabled=bool(s.enabled),
     ))  # fmt: skip
+
+
+def max_fault_ticks(cfg) -> int:
+    return int(round(float(cfg.safety.max_fault_time) / float(cfg.plant.dt)))
