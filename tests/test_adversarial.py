@@ -50,7 +50,9 @@ velocity_stream = st.lists(
 
 @pytest.fixture(scope="module")
 def ann_controller(intent_checkpoint):
-    cfg = comanip.compose(["agent=ann", "human=parametric", f"intent.checkpoint={intent_checkpoint}"])
+    cfg = comanip.compose(
+        ["agent=ann", "human=parametric", f"intent.checkpoint={intent_checkpoint}"]
+    )
     return Controller.from_checkpoints(cfg)
 
 
@@ -123,8 +125,9 @@ def test_command_over_the_limit_latches_the_stop(ann_controller):
 def test_reset_refuses_a_gain_outside_the_plant(ann_controller, G0):
     with pytest.raises(ValueError, match="G0 must be a gain"):
         ann_controller.reset(G0=G0)
-    ann_controller.reset(G0=float(CFG.plant.G_max))  # the bounds themselves are fine
-    assert ann_controller.G == float(CFG.plant.G_max)
+    G_max = float(CFG.plant.G_max)
+    ann_controller.reset(G0=G_max)  # the bounds themselves are fine
+    assert G_max == ann_controller.G
 
 
 # ------------------------------------------------------------------ exports
