@@ -46,7 +46,8 @@ def trial_metrics(store: TrialStore, cfg: DictConfig) -> list[dict]:
             a["x"], a["v"], a["F_h"], D=D, W=zone_width(D, row["id"]), dt=dt, hold_ticks=hold,
             jerk_cutoff=float(cfg.env.jerk_cutoff),
         )  # fmt: skip
-        m.update(trial=i, subject=row["subject"], id=row["id"], condition=row["condition"])
+        m.update(trial=i, subject=row["subject"], subject_label=row["subject_label"], id=row["id"],
+                 condition=row["condition"])  # fmt: skip
         out.append(m)
     return out
 

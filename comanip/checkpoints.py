@@ -20,12 +20,13 @@ from typing import Any
 
 import torch
 
+from comanip.errors import UserError
 from comanip.utils import atomic_write, clean_json
 
 FORMAT = "comanip-ckpt/1"
 
 
-class CheckpointError(ValueError):
+class CheckpointError(UserError):
     """A checkpoint is missing, corrupt, of another kind, or made for another model."""
 
 

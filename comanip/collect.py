@@ -57,7 +57,7 @@ def describe(store: TrialStore) -> dict:
         "config_hash": store.manifest["config_hash"],
         "trials": len(store),
         "ticks": store.manifest["n_ticks"],
-        "per_subject": count("subject"),
+        "per_subject": count("subject_label"),
         "per_condition": count("condition"),
         "per_id": count("id"),
         "sessions": len({t["session"] for t in store.trials}),

@@ -14,10 +14,12 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
+from comanip.errors import UserError
+
 FITTS_IDS = (4, 6)
 
 
-class ConfigError(ValueError):
+class ConfigError(UserError):
     """A config value is out of range; the message starts with the full key."""
 
     def __init__(self, key: str, message: str):
@@ -229,12 +231,12 @@ class SplitConfig:
 
     kind: str = "trials"  # trials | subject
     train_fraction: float = 0.75
-    holdout_subject: int = 0  # split=subject: the subject left out
+    holdout_subject: str = "0"  # split=subject: the label of the subject left out
 
     def validate(self) -> None:
         _check(self.kind in ("trials", "subject"), "kind", "trials | subject")
         _check(0 < self.train_fraction < 1, "train_fraction", "must be in (0, 1)")
-        _check(self.holdout_subject >= 0, "holdout_subject", "must be >= 0")
+        _check(bool(self.holdout_subject), "holdout_subject", "a subject label")
 
 
 # --------------------------------------------------------------------------- schedule
@@ -545,6 +547,7 @@ class CsvSourceConfig:
 
     kind: str = "csv"
     path: str = ""
+    allow_outside: bool = False  # read manifest entries outside the folder (absolute, ../)
 
     def validate(self) -> None:
         _check(self.kind == "csv", "kind", "must be 'csv' for this schema")

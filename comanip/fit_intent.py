@@ -52,10 +52,11 @@ def split_trials(store: TrialStore, split: DictConfig, seed: int) -> tuple[list[
     """(train, held-out) trial indices: by trial, or one subject out."""
     n = len(store)
     if split.kind == "subject":
-        subjects = sorted({t["subject"] for t in store.trials})
-        if split.holdout_subject not in subjects:
-            raise DataError(f"split.holdout_subject: {split.holdout_subject} not in {subjects}")
-        test = [i for i, t in enumerate(store.trials) if t["subject"] == split.holdout_subject]
+        label = str(split.holdout_subject)
+        subjects = sorted({t["subject_label"] for t in store.trials})
+        if label not in subjects:
+            raise DataError(f"split.holdout_subject: {label!r} is not one of {subjects}")
+        test = [i for i, t in enumerate(store.trials) if t["subject_label"] == label]
         train = [i for i in range(n) if i not in set(test)]
         return train, test
     order = torch.randperm(n, generator=torch.Generator().manual_seed(seed)).tolist()
@@ -221,7 +222,8 @@ def fig_trial(net, store: TrialStore, i: int, cfg: DictConfig, path: Path) -> Pa
     axv.plot(t, a["v"], "--", color="tab:blue", label="v")
     axv.set_ylabel("v (m/s)", color="tab:blue")
     row = store.trials[i]
-    ax1.set_title(f"trial {i}: subject {row['subject']}, G_{row['condition']}, ID {row['id']}")
+    ax1.set_title(f"trial {i}: subject {row['subject_label']}, G_{row['condition']}, "
+                  f"ID {row['id']}")  # fmt: skip
     colors = {"accelerate": "tab:green", "decelerate": "tab:red", "no_change": "gold"}
     for c, name in enumerate(CLASSES):
         ax2.plot(t, p[:, c], color=colors[name], label=name.replace("_", " "))

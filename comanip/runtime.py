@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from comanip.errors import UserError
+
 FORMAT = "comanip-runtime/1"
 
 
@@ -45,7 +47,7 @@ STOP_REASONS = ("", "velocity limit", "force out of range", "sensor fault", "com
 VELOCITY, FORCE, SENSOR, COMMAND = 1, 2, 3, 4  # as comanip.safety
 
 
-class ExportError(ValueError):
+class ExportError(UserError):
     """A runtime export (or spec) that cannot be trusted on a robot; the message says why."""
 
 

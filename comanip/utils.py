@@ -6,6 +6,8 @@ import json
 import math
 import os
 import random
+import re
+import shutil
 import sys
 import tempfile
 from collections.abc import Callable
@@ -14,6 +16,8 @@ from typing import Any
 
 import numpy as np
 import torch
+
+from comanip.errors import UserError
 
 
 def seed_everything(seed: int) -> None:
@@ -57,14 +61,18 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
 
 
 def sweep_stale_temporaries(folder: Path) -> list[Path]:
-    """Remove the temporaries of writers that no longer run (``.NAME.PID.XXXX.tmp``)."""
+    """Remove the temporaries (files, or a store's folders) of writers that no longer run:
+    ``.NAME.PID.XXXX.tmp``, the form every writer here uses."""
     removed = []
     for tmp in Path(folder).glob(".*.tmp"):
         parts = tmp.name.split(".")
         pid = int(parts[-3]) if len(parts) >= 4 and parts[-3].isdigit() else None
-        if pid is None or pid == os.getpid() or _alive(pid):
+        if pid is None or pid == os.getpid() or _alive(pid) or tmp.is_symlink():
             continue
-        tmp.unlink(missing_ok=True)
+        if tmp.is_dir():
+            shutil.rmtree(tmp, ignore_errors=True)
+        else:
+            tmp.unlink(missing_ok=True)
         removed.append(tmp)
     return removed
 
@@ -86,24 +94,55 @@ def write_json(path: Path, obj: Any) -> Path:
 
 def run_command(run: Callable[..., Any], cfg) -> Any:
     """Body of every ``python -m comanip.<command>``: run into the Hydra run dir; a user error
-    (bad config value, bad data, bad checkpoint) prints one clear line and exits with 2.
+    (bad config value, bad data, bad checkpoint) or a disk that refuses (read-only, full, no
+    permission) prints one clear line and exits with 2.
 
     A wandb key given as ``logger.api_key`` moves into the environment before anything runs
     and is scrubbed from the config and from what Hydra wrote into the run dir."""
     from hydra.core.hydra_config import HydraConfig
 
-    from comanip.checkpoints import CheckpointError
-    from comanip.config import ConfigError
-    from comanip.data import DataError
-
     hydra_cfg = HydraConfig.get()
     run_dir = Path(hydra_cfg.runtime.output_dir)
-    cfg = take_secrets(cfg, [run_dir, Path(hydra_cfg.sweep.dir)])
     try:
+        cfg = take_secrets(cfg, [run_dir, Path(hydra_cfg.sweep.dir)])
         return run(cfg, run_dir)
-    except (ConfigError, DataError, CheckpointError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
+    except UserError as err:
+        fail(str(err))
+    except OSError as err:
+        fail(describe_os_error(err))
+
+
+def fail(message: str) -> None:
+    """One line on stderr (secrets redacted), exit status 2."""
+    print(f"error: {redact(message.strip())}", file=sys.stderr)
+    sys.exit(2)
+
+
+def describe_os_error(err: OSError) -> str:
+    """``cannot write PATH: Read-only file system`` rather than a traceback."""
+    where = f" {err.filename}" if err.filename else ""
+    reason = err.strerror or type(err).__name__
+    return f"the disk refused{where}: {reason}"
+
+
+def excerpt(value: Any, limit: int = 40, quote: bool = True) -> str:
+    """A short, printable excerpt of a value from a user's file, for an error message: never
+    the whole cell (it may be a secret or a whole file)."""
+    text = str(value)
+    short = "".join(ch if ch.isprintable() else "?" for ch in text[:limit])
+    short += "..." if len(text) > limit else ""
+    return repr(short) if quote else short
+
+
+_SECRET_NAME = re.compile(r"KEY|TOKEN|SECRET|PASSW", re.IGNORECASE)
+
+
+def redact(message: str) -> str:
+    """The message with the values of secret-looking environment variables blanked out."""
+    for name, value in os.environ.items():
+        if len(value) >= 8 and _SECRET_NAME.search(name) and value in message:
+            message = message.replace(value, REDACTED)
+    return message
 
 
 REDACTED = "<redacted>"

@@ -97,7 +97,7 @@ def test_auto_store_lives_in_the_cache_keyed_by_config(tmp_path):
 
 def test_explicit_store_is_not_overwritten(tmp_path):
     small(tmp_path, "s")
-    with pytest.raises(DataError, match="exists"):
+    with pytest.raises(DataError, match="holds a trial store already; pass data.overwrite=true"):
         small(tmp_path, "s")
     small(tmp_path, "s", "data.overwrite=true")
 
@@ -192,7 +192,8 @@ def test_import_spreadsheet_style_csv(tmp_path):
         b"\xef\xbb\xbffile,subject,id,condition,session,rep\r\na.csv,3,6,nom,1,4\r\n"
     )
     store = collect(import_cfg(src, tmp_path / "store"))
-    assert store.trials[0]["subject"] == 3 and store.trials[0]["session"] == 1
+    assert store.trials[0]["subject_label"] == "3" and store.trials[0]["session"] == 1
+    assert store.trials[0]["subject"] == 0  # the index among the store's subjects
     assert store.trial(0)["F_h"][5] == pytest.approx(5.5)
 
 
