@@ -12,7 +12,9 @@ objects, and checks the kind before anything is built from it.
 
 from __future__ import annotations
 
+import hashlib
 import json
+import pickle
 import platform
 from importlib import metadata
 from pathlib import Path
@@ -40,10 +42,39 @@ def versions() -> dict[str, str]:
     return out
 
 
+def _leaves(value: Any, name: str = ""):
+    """(name, leaf) pairs of a nested state (dicts and lists of tensors and numbers)."""
+    if isinstance(value, dict):
+        for key in sorted(value, key=str):
+            yield from _leaves(value[key], f"{name}/{key}" if name else str(key))
+    elif isinstance(value, list | tuple):
+        for k, item in enumerate(value):
+            yield from _leaves(item, f"{name}/{k}")
+    else:
+        yield name, value
+
+
+def tensor_hash(state: dict[str, Any]) -> str:
+    """sha256 over the names, dtypes, shapes and bytes of every tensor of a (nested) state,
+    and the other leaves' values."""
+    h = hashlib.sha256()
+    for name, value in _leaves(state):
+        h.update(name.encode())
+        if isinstance(value, torch.Tensor):
+            t = value.detach().cpu().contiguous()
+            h.update(f"{t.dtype}{tuple(t.shape)}".encode())
+            h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+        else:
+            h.update(repr(value).encode())
+    return h.hexdigest()
+
+
 def save_checkpoint(path: str | Path, kind: str, state: dict[str, Any], manifest: dict) -> Path:
-    """Write atomically: a temporary file in the same folder, renamed into place."""
+    """Write atomically: a temporary file in the same folder, renamed into place. The manifest
+    records a content hash of the tensors, checked on load."""
     full = dict(manifest)
     full.setdefault("versions", versions())
+    full["tensor_sha256"] = tensor_hash(state)
     payload = {
         "format": FORMAT,
         "kind": kind,
@@ -54,22 +85,48 @@ def save_checkpoint(path: str | Path, kind: str, state: dict[str, Any], manifest
 
 
 def load_checkpoint(path: str | Path, kind: str) -> tuple[dict[str, Any], dict]:
-    """(state, manifest) of a checkpoint of this kind; raises :class:`CheckpointError`."""
+    """(state, manifest) of a checkpoint of this kind; raises :class:`CheckpointError` for a
+    missing, unreadable, foreign, altered or non-finite one."""
     path = Path(path)
+    fix = "delete it (an `auto` checkpoint is then refitted) or give another path"
     if not path.is_file():
         raise CheckpointError(f"{kind} checkpoint: no file at {path}")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # corrupt, truncated, or not a torch file at all
-        raise CheckpointError(f"{kind} checkpoint {path} cannot be read ({type(err).__name__}: "
-                              f"{str(err).splitlines()[0][:200]})") from None  # fmt: skip
+    except pickle.UnpicklingError:  # weights_only refused something that is not a tensor
+        raise CheckpointError(f"{kind} checkpoint {path} holds objects other than tensors and "
+                              f"was not loaded (safe loading); {fix}") from None  # fmt: skip
+    except Exception as err:  # corrupt, truncated, empty, or not a torch file at all
+        raise CheckpointError(f"{kind} checkpoint {path} cannot be read ({type(err).__name__}); "
+                              f"{fix}") from None  # fmt: skip
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{kind} checkpoint {path} is not a comanip checkpoint")
     if payload.get("kind") != kind:
         raise CheckpointError(
             f"{path} is a '{payload.get('kind')}' checkpoint, not a '{kind}' checkpoint"
         )
-    return payload["state"], json.loads(payload["manifest"])
+    try:
+        manifest = json.loads(payload["manifest"])
+        state = payload["state"]
+        if not isinstance(manifest, dict) or not isinstance(state, dict):
+            raise TypeError
+    except (KeyError, TypeError, ValueError):
+        raise CheckpointError(f"{kind} checkpoint {path} has no valid manifest; {fix}") from None
+    if "config" not in manifest:
+        raise CheckpointError(f"{kind} checkpoint {path}: its manifest has no config; {fix}")
+    _check_content(kind, path, state, manifest, fix)
+    return state, manifest
+
+
+def _check_content(kind: str, path: Path, state: dict, manifest: dict, fix: str) -> None:
+    want = manifest.get("tensor_sha256")
+    if want is not None and tensor_hash(state) != want:
+        raise CheckpointError(f"{kind} checkpoint {path} was altered after it was written (its "
+                              f"content hash does not match); {fix}")  # fmt: skip
+    for name, value in state.items():  # the weights (a training state's buffer may hold any)
+        weight = isinstance(value, torch.Tensor) and value.is_floating_point()
+        if weight and not name.startswith("buffer/") and not torch.isfinite(value).all():
+            raise CheckpointError(f"{kind} checkpoint {path}: {name} holds NaN or inf; {fix}")
 
 
 def check_matches(kind: str, manifest: dict, expected: dict[str, Any]) -> None:

@@ -83,8 +83,9 @@ def test_loading_never_unpickles_objects(tmp_path):
 
     torch.save({"format": "comanip-ckpt/1", "kind": "agent", "manifest": "{}",
                 "state": {"x": Boom()}}, path)  # fmt: skip
-    with pytest.raises(CheckpointError, match="cannot be read"):
+    with pytest.raises(CheckpointError, match="holds objects other than tensors") as err:
         load_checkpoint(path, "agent")
+    assert "weights_only" not in str(err.value)  # torch's advice to switch it off is not ours
 
 
 def test_manifest_has_versions_and_hashes(tmp_path):
@@ -161,3 +162,64 @@ def test_compose_refuses_a_value_of_the_wrong_type():
 
     with pytest.raises(ConfigCompositionException):
         comanip.compose(["agent=ddqn", "agent.episodes=lots"])
+
+
+# ------------------------------------------------------------------ integrity on load
+def _flip_one_byte_of_the_weights(path):
+    data = bytearray(path.read_bytes())
+    needle = STATE["w"].numpy().tobytes()  # the tensor's bytes as torch.save stored them
+    at = bytes(data).index(needle)
+    data[at + 5] ^= 0x01
+    path.write_bytes(bytes(data))
+
+
+def test_a_flipped_byte_is_refused_with_the_path_and_the_fix(tmp_path):
+    path = tmp_path / "a.pt"
+    save_checkpoint(path, "agent", STATE, {"config": {}})
+    _flip_one_byte_of_the_weights(path)
+    with pytest.raises(CheckpointError, match="altered after it was written") as err:
+        load_checkpoint(path, "agent")
+    assert str(path) in str(err.value) and "delete it" in str(err.value)
+
+
+def test_nan_weights_are_refused(tmp_path):
+    path = tmp_path / "a.pt"
+    save_checkpoint(path, "agent", {"w": torch.tensor([1.0, float("nan")])}, {"config": {}})
+    with pytest.raises(CheckpointError, match="w holds NaN or inf"):
+        load_checkpoint(path, "agent")
+
+
+@pytest.mark.parametrize(
+    ("payload", "match"),
+    [
+        (b"", "cannot be read"),
+        ({"format": "comanip-ckpt/1", "kind": "agent", "manifest": "{}", "state": {}},
+         "manifest has no config"),
+        ({"format": "comanip-ckpt/1", "kind": "agent", "manifest": "[1", "state": {}},
+         "no valid manifest"),
+        ({"format": "comanip-ckpt/1", "kind": "agent"}, "no valid manifest"),
+    ],
+    ids=["zero_length", "manifest_empty", "manifest_not_json", "no_state"],
+)
+def test_broken_checkpoints_are_one_clear_error(tmp_path, payload, match):
+    path = tmp_path / "a.pt"
+    if isinstance(payload, bytes):
+        path.write_bytes(payload)
+    else:
+        torch.save(payload, path)
+    with pytest.raises(CheckpointError, match=match):
+        load_checkpoint(path, "agent")
+
+
+def test_nan_intent_weights_do_not_pass_for_fixed_nom(tmp_path, intent_checkpoint):
+    """One NaN weight in the intent net once made agent=ann report fixed_nom's numbers."""
+    state, manifest = load_checkpoint(intent_checkpoint, "intent")
+    state = {k: v.clone() for k, v in state.items()}
+    first = next(k for k, v in state.items() if v.is_floating_point() and v.dim() == 2)
+    state[first][0, 0] = float("nan")
+    bad = tmp_path / "intent.pt"
+    save_checkpoint(bad, "intent", state, manifest)
+    out = _cli(tmp_path, "comanip.evaluate", "agent=ann", "human=parametric", "eval.episodes=4",
+               f"intent.checkpoint={bad}")  # fmt: skip
+    assert out.returncode == 2, out.stderr[-2000:]
+    assert out.stderr.strip().count("\n") == 0 and "holds NaN or inf" in out.stderr
