@@ -9,6 +9,7 @@ the composed config becomes an object (:func:`validate`), and every message name
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
@@ -725,7 +726,32 @@ SCHEMAS: dict[str, dict[str, type]] = {
 }
 
 
+_UNIQUE: dict[str, str] = {}
+
+
+def unique_dir(base: str) -> str:
+    """``base``, or ``base-2``, ``base-3``, ... : the first that this call could create.
+
+    Creating the folder is the claim (``mkdir`` is atomic), so two runs started in the same
+    second never share a run dir; the answer is kept for the process, as Hydra resolves the
+    run dir more than once."""
+    if base not in _UNIQUE:
+        for k in range(1, 10_000):
+            path = Path(base if k == 1 else f"{base}-{k}")
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                path.mkdir()
+            except FileExistsError:
+                continue
+            _UNIQUE[base] = str(path)
+            break
+        else:
+            raise ConfigError("hydra.run.dir", f"no free run dir next to {base}")
+    return _UNIQUE[base]
+
+
 def register_configs() -> None:
+    OmegaConf.register_new_resolver("comanip.unique", unique_dir, use_cache=True, replace=True)
     cs = ConfigStore.instance()
     cs.store(name="config_schema", node=Config)
     for group, options in SCHEMAS.items():

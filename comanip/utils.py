@@ -100,11 +100,15 @@ def run_command(run: Callable[..., Any], cfg) -> Any:
     A wandb key given as ``logger.api_key`` moves into the environment before anything runs
     and is scrubbed from the config and from what Hydra wrote into the run dir."""
     from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
 
     hydra_cfg = HydraConfig.get()
     run_dir = Path(hydra_cfg.runtime.output_dir)
+    folders = [run_dir]
+    if hydra_cfg.mode == RunMode.MULTIRUN:  # (resolving the sweep dir would make it)
+        folders.append(Path(hydra_cfg.sweep.dir))
     try:
-        cfg = take_secrets(cfg, [run_dir, Path(hydra_cfg.sweep.dir)])
+        cfg = take_secrets(cfg, folders)
         return run(cfg, run_dir)
     except UserError as err:
         fail(str(err))

@@ -19,6 +19,7 @@ defaults:
   - source: synthetic
   - split: trials
   - experiment: null
+  - override hydra/launcher: comanip  # a sweep goes on past a failed job
   - _self_
 
 id: 6
@@ -32,8 +33,9 @@ hydra:
         # sweep folders are named by what varies; paths would nest folders, seed has its own
         exclude_keys: [seed, intent.checkpoint, human.checkpoint, agent.checkpoint, data.store,
                        reward.scalers, train.resume, paths.cache, logger.api_key]
+  # comanip.unique: the folder itself, or FOLDER-2, -3, ... if another run made it first
   run:
-    dir: outputs/${hydra.job.name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: ${comanip.unique:outputs/${hydra.job.name}/${now:%Y-%m-%d}/${now:%H-%M-%S}}
   sweep:
-    dir: outputs/multirun/${hydra.job.name}/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: ${comanip.unique:outputs/multirun/${hydra.job.name}/${now:%Y-%m-%d}/${now:%H-%M-%S}}
     subdir: ${hydra.job.override_dirname}/seed=${seed}
