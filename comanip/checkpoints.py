@@ -23,7 +23,7 @@ from typing import Any
 import torch
 
 from comanip.errors import UserError
-from comanip.utils import atomic_write, clean_json
+from comanip.utils import atomic_write, check_writable, clean_json
 
 FORMAT = "comanip-ckpt/1"
 
@@ -151,6 +151,7 @@ def resolve_artifact(cfg, checkpoint: str, cache_path, fit, what: str, say=print
     store = resolve_store(cfg, say=say)
     path = cache_path(cfg, store.data_hash)
     if not path.exists():
+        check_writable(path.parent)
         say(f"comanip: no {what} for this data yet; fitting it into {path}")
         fit(cfg, store, path)
     return path

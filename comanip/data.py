@@ -38,7 +38,7 @@ from tensordict import TensorDict
 from tqdm.auto import tqdm
 
 from comanip.errors import UserError
-from comanip.utils import excerpt, sweep_stale_temporaries
+from comanip.utils import check_writable, excerpt, sweep_stale_temporaries
 
 FORMAT = "comanip-trials/1"
 SIM_VERSION = "sim-1"  # bump when the simulated people or plant change what a store holds
@@ -653,7 +653,10 @@ def export_csv(store: TrialStore, folder: str | Path, overwrite: bool = False) -
             manifest.append(
                 {
                     "file": name, "subject": row["subject_label"], "id": row["id"],
-                    "condition": row["condition"], "session": row["session"], "rep": row["rep"],
+                    "condition": row["condition"],
+                    # -1: not recorded on import; written back as an empty cell
+                    "session": row["session"] if row["session"] >= 0 else "",
+                    "rep": row["rep"] if row["rep"] >= 0 else "",
                 }
             )  # fmt: skip
         with (tmp / "manifest.csv").open("w", newline="") as f:
@@ -683,6 +686,9 @@ def _write_trial_csv(path: Path, cols: list[str], arrays: Iterable[np.ndarray]) 
 def build_store(cfg: DictConfig, progress: bool = True) -> Path:
     """Collect or import per ``cfg.source`` and write the store at ``data.store``."""
     path = store_path(cfg)
+    check_replaceable(path, FORMAT, "data.store", "trial store",
+                      bool(cfg.data.overwrite) or cfg.data.store == "auto")  # before the work
+    check_writable(path.parent)
     kind = cfg.source.kind
     if kind == "synthetic":
         trials, arrays = collect_synthetic(cfg, progress=progress)
@@ -703,6 +709,7 @@ def resolve_store(cfg: DictConfig, progress: bool = True, say=print) -> TrialSto
     """The store at ``data.store``; with ``auto``, build the synthetic one if it is missing."""
     path = store_path(cfg)
     if cfg.data.store == "auto" and not path.exists():
+        check_writable(path.parent)
         say(f"comanip: no trial store for this config yet; collecting it into {path}")
         build_store(cfg, progress=progress)
     return TrialStore.load(path)

@@ -60,6 +60,16 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
     return path
 
 
+def check_writable(folder: Path) -> None:
+    """Fail before a long computation, not after it: make ``folder`` and write a probe into
+    it (raises the disk's ``OSError``: read-only, no permission)."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    fd, probe = tempfile.mkstemp(prefix=f".probe.{os.getpid()}.", suffix=".tmp", dir=folder)
+    os.close(fd)
+    os.unlink(probe)
+
+
 def sweep_stale_temporaries(folder: Path) -> list[Path]:
     """Remove the temporaries (files, or a store's folders) of writers that no longer run:
     ``.NAME.PID.XXXX.tmp``, the form every writer here uses."""

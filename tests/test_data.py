@@ -260,6 +260,28 @@ BAD_CASES = {
     ),
     "missing_manifest": lambda f: (f / "manifest.csv").unlink(),
     "manifest_missing_column": lambda f: _edit_manifest(f, lambda d: d.drop(columns=["condition"])),
+    # values checked as stored (float32)
+    "overflow_float32": lambda f: _edit_trial(f, lambda d: _set(d, 6, "F_h", 1e39)),
+    "epoch_time": lambda f: _edit_trial(f, lambda d: d.assign(t=1.7e9 + d["t"])),
+    # paths confined to the folder, messages never echo more than an excerpt
+    "absolute_path": lambda f: _edit_manifest(
+        f, lambda d: _set(d, 0, "file", "/proc/self/environ")
+    ),
+    "outside_path": lambda f: _edit_manifest(f, lambda d: _set(d, 0, "file", "../../etc/passwd")),
+    "symlink_out": lambda f: (
+        (f / "link.csv").symlink_to("/etc/hostname"),
+        _edit_manifest(f, lambda d: _set(d, 0, "file", "link.csv")),
+    ),
+    "long_cell": lambda f: _edit_trial(f, lambda d: _set(d, 2, "v", "SECRET" * 40)),
+    # files a spreadsheet or another OS writes
+    "utf16": lambda f: (f / "trial1.csv").write_bytes(
+        (f / "trial1.csv").read_text().encode("utf-16")
+    ),
+    "latin1": lambda f: (f / "trial1.csv").write_bytes(
+        (f / "trial1.csv").read_bytes().replace(b"G_H", b"G_H\xe9", 1)
+    ),
+    "huge_field": lambda f: (f / "trial1.csv").write_text("t,x\n" + "1" * 200_000 + ",2\n"),
+    "empty_subject": lambda f: _edit_manifest(f, lambda d: _set(d, 0, "subject", "")),
 }
 
 
@@ -288,3 +310,22 @@ def test_bad_input_exits_nonzero_from_the_command_line(tmp_path):
     assert res.returncode == 2
     assert "trial1.csv, row 5, column x: missing value (empty cell)" in res.stderr
     assert not out.exists()
+
+
+def test_string_subject_labels_are_kept_with_an_index(tmp_path):
+    src = tmp_path / "rec"
+    write_recorded(src, n=4)
+    _edit_manifest(src, lambda d: d.assign(subject=["S10", "s2", "P3", "S10"]))
+    store = collect(import_cfg(src, tmp_path / "store"))
+    assert [t["subject_label"] for t in store.trials] == ["S10", "s2", "P3", "S10"]
+    # natural order of the labels: P3, s2, S10
+    assert [t["subject"] for t in store.trials] == [2, 1, 0, 2]
+    from comanip.fit_intent import split_trials
+
+    cfg = comanip.compose([f"data.store={store.path}", "split=subject",
+                           "split.holdout_subject=S10"])  # fmt: skip
+    train, test = split_trials(store, cfg.split, seed=0)
+    assert sorted(test) == [0, 3] and sorted(train) == [1, 2]
+    export_csv(store, tmp_path / "csv")
+    back = collect(import_cfg(tmp_path / "csv", tmp_path / "back"))
+    assert [t["subject_label"] for t in back.trials] == ["S10", "s2", "P3", "S10"]
