@@ -142,7 +142,9 @@ class Shield:
         """A velocity command that is finite, within ``v_limit`` and 0 after a stop, and the
         stop flag (a command that breaks the limit latches it)."""
         bad = ~torch.isfinite(v_ref)
-        breach = bad | (v_ref.abs() > self.limits.v_limit) if self.limits.enabled else bad
+        breach = bad
+        if self.limits.enabled:  # with the shield off only non-finite commands stop
+            breach = bad | (v_ref.abs() > self.limits.v_limit)
         self._latch(state, breach, COMMAND)
         stop = state["stop"]
         return torch.where(stop | bad, torch.zeros_like(v_ref), v_ref), stop
