@@ -10,14 +10,17 @@ Public API::
 
 from __future__ import annotations
 
+from importlib.resources import files
 from pathlib import Path
 
 from omegaconf import DictConfig
 
 __version__ = "0.1.0"
-CONF_DIR = Path(__file__).parent / "conf"
+# the Hydra configs: conf/ at the top of the repository, installed as the package comanip.conf
+CONF_PATH = "pkg://comanip.conf"
+CONF_DIR = Path(str(files("comanip.conf")))
 
-__all__ = ["CONF_DIR", "compose", "make_env", "make_plant", "__version__"]
+__all__ = ["CONF_DIR", "CONF_PATH", "compose", "make_env", "make_plant", "__version__"]
 
 
 def compose(overrides: list[str] | None = None, *, check: bool = True) -> DictConfig:

@@ -13,6 +13,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
+from comanip import CONF_PATH
 from comanip.analysis import analyze_store, summary_markdown
 from comanip.config import validate
 from comanip.data import resolve_store
@@ -34,7 +35,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     return result
 
 
-@hydra.main(config_path="conf", config_name="config", version_base="1.3")
+@hydra.main(config_path=CONF_PATH, config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     run_command(run, cfg)
 

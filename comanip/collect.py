@@ -17,6 +17,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
+from comanip import CONF_PATH
 from comanip.config import validate
 from comanip.data import TrialStore, build_store, export_csv, store_path
 from comanip.utils import run_command, seed_everything, write_json
@@ -75,7 +76,7 @@ def format_summary(s: dict) -> str:
     return "\n".join(lines)
 
 
-@hydra.main(config_path="conf", config_name="config", version_base="1.3")
+@hydra.main(config_path=CONF_PATH, config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     run_command(run, cfg)
 

@@ -1,6 +1,6 @@
 """Typed configuration: one dataclass schema per config group, registered in Hydra's ConfigStore.
 
-Every YAML option in ``comanip/conf/<group>/`` starts from its schema (``defaults:
+Every YAML option in ``conf/<group>/`` starts from its schema (``defaults:
 [/schema/<group>/<name>@_here_]``), so a value of the wrong type fails at composition with
 the full key named by OmegaConf. Value rules (ranges, cross-field orderings) are checked when
 the composed config becomes an object (:func:`validate`), and every message names its key.

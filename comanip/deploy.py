@@ -36,6 +36,7 @@ import hydra
 import numpy as np
 from omegaconf import DictConfig
 
+from comanip import CONF_PATH
 from comanip.config import ConfigError, validate
 from comanip.runtime import Controller
 from comanip.runtime_build import reference_spec
@@ -458,7 +459,7 @@ class _GainTap:
         self.robot.speed(v_ref)
 
 
-@hydra.main(config_path="conf", config_name="config", version_base="1.3")
+@hydra.main(config_path=CONF_PATH, config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     run_command(run, cfg)
 

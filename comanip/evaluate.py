@@ -12,6 +12,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
+from comanip import CONF_PATH
 from comanip.agents import controller_name
 from comanip.config import validate
 from comanip.evaluation import evaluate_config, format_table, write_outputs
@@ -58,7 +59,7 @@ def run_comparison(cfg: DictConfig, run_dir: Path) -> list[dict]:
     return out["rows"]
 
 
-@hydra.main(config_path="conf", config_name="config", version_base="1.3")
+@hydra.main(config_path=CONF_PATH, config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     run_command(run, cfg)
 

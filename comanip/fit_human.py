@@ -27,6 +27,7 @@ import torch  # noqa: E402
 from omegaconf import DictConfig, OmegaConf  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
+from comanip import CONF_PATH
 from comanip.analysis import COLORS, PROFILE_POINTS, normalized_profile, trial_metrics  # noqa: E402
 from comanip.checkpoints import load_checkpoint, save_checkpoint  # noqa: E402
 from comanip.config import validate  # noqa: E402
@@ -487,7 +488,7 @@ def _with_cvae(cfg: DictConfig) -> DictConfig:
     return derive(cfg, human=CVAEHumanConfig())
 
 
-@hydra.main(config_path="conf", config_name="config", version_base="1.3")
+@hydra.main(config_path=CONF_PATH, config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     run_command(run, cfg)
 

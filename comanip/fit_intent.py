@@ -29,6 +29,7 @@ from omegaconf import DictConfig, OmegaConf  # noqa: E402
 from torch import nn  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
+from comanip import CONF_PATH
 from comanip.checkpoints import save_checkpoint  # noqa: E402
 from comanip.config import validate  # noqa: E402
 from comanip.data import DataError, TrialStore, resolve_store  # noqa: E402
@@ -306,7 +307,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     return report
 
 
-@hydra.main(config_path="conf", config_name="config", version_base="1.3")
+@hydra.main(config_path=CONF_PATH, config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     run_command(run, cfg)
 

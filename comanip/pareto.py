@@ -20,6 +20,7 @@ import hydra
 import numpy as np
 import torch
 
+from comanip import CONF_PATH
 from comanip.config import validate
 from comanip.data import DataError, TrialStore, resolve_store
 from comanip.metrics import lowpass_alpha
@@ -276,7 +277,7 @@ def run(cfg, run_dir):
     return result
 
 
-@hydra.main(config_path="conf", config_name="config", version_base="1.3")
+@hydra.main(config_path=CONF_PATH, config_name="config", version_base="1.3")
 def main(cfg) -> None:
     run_command(run, cfg)
 

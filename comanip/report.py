@@ -22,6 +22,7 @@ import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 
+from comanip import CONF_PATH
 from comanip.config import ConfigError  # noqa: E402
 from comanip.evaluation import csv_text  # noqa: E402
 from comanip.utils import atomic_write, run_command  # noqa: E402
@@ -111,7 +112,7 @@ def _cell(v) -> str:
     return "" if v is None else str(v)
 
 
-@hydra.main(config_path="conf", config_name="config", version_base="1.3")
+@hydra.main(config_path=CONF_PATH, config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     run_command(run, cfg)
 

@@ -40,6 +40,7 @@ from torchrl.modules import EGreedyModule
 from torchrl.objectives import DQNLoss, HardUpdate
 from tqdm.auto import tqdm
 
+from comanip import CONF_PATH
 from comanip.agents import fit_obs_norm, make_ddqn_policy, policy_manifest
 from comanip.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
 from comanip.config import AnnAgentConfig, ConfigError, derive, validate
@@ -312,7 +313,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     return result
 
 
-@hydra.main(config_path="conf", config_name="config", version_base="1.3")
+@hydra.main(config_path=CONF_PATH, config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     run_command(run, cfg)
 
