@@ -35,7 +35,7 @@ def ids_in(store: TrialStore) -> list[int]:
 
 
 def trial_metrics(store: TrialStore, cfg: DictConfig) -> list[dict]:
-    """DESIGN.md section 6 metrics for every trial, with its manifest fields."""
+    """The metrics of docs/models.md for every trial, with its manifest fields."""
     D = float(store.manifest.get("D", cfg.task.D))
     dt = float(store.manifest["dt"])
     hold = int(round(cfg.task.hold_time / dt))

@@ -55,7 +55,7 @@ class PlantConfig:
     G_min: float = 0.33
     G_nom: float = 1.0
     G_max: float = 2.68
-    wn: float = 25.0  # robot velocity loop natural frequency, rad/s (DESIGN.md section 3)
+    wn: float = 25.0  # robot velocity loop natural frequency, rad/s (docs/models.md)
     zeta: float = 0.8
     delay: float = 0.016  # command-to-motion delay, s; rounded to whole ticks
     cart_mass: float = 26.0  # kg
@@ -134,7 +134,7 @@ class PanelConfig:
 # --------------------------------------------------------------------------- human
 @dataclass
 class ParametricHumanConfig:
-    """The synthetic person of DESIGN.md section 3; its parameters come from ``panel``."""
+    """The synthetic person (docs/models.md); its parameters come from ``panel``."""
 
     kind: str = "parametric"
 

@@ -115,7 +115,7 @@ def run_episodes(
 
 
 def measure(cfg: DictConfig, eps: Episodes) -> list[dict[str, float]]:
-    """Per-episode metrics (DESIGN.md section 6) from recorded traces."""
+    """Per-episode metrics (docs/models.md, Metrics) from recorded traces."""
     dt = float(cfg.plant.dt)
     hold_ticks = int(round(cfg.task.hold_time / dt))
     reward = make_reward(cfg)

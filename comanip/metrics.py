@@ -1,4 +1,4 @@
-"""Metrics, one module for analysis, reward and evaluation (DESIGN.md section 6).
+"""Metrics, one module for analysis, reward and evaluation (docs/models.md, Metrics).
 
 Per episode: success (held in the zone), effort P = sum |F_h v| dt, jerk J = sum (d2v/dt2)^2 dt
 on the low-passed velocity, F_ave and v_ave over [t_i, t_f] (t_i: v first above 2 % of its

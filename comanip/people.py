@@ -1,4 +1,4 @@
-"""People: the synthetic subject panel and its parametric person model (DESIGN.md section 3).
+"""People: the synthetic subject panel and its parametric person model (docs/models.md).
 
 The parametric person plans a minimum-jerk reach whose duration follows Fitts' law and shrinks
 a little when the robot helps more; tracks the plan through an arm impedance that acts on what

@@ -1,4 +1,4 @@
-"""The adaptive gain schedule (DESIGN.md section 3, after Hamad et al. 2021).
+"""The adaptive gain schedule (docs/models.md; after Hamad et al. 2021).
 
     I_k   = clip(I_{k-1} + c a_k K_HII,k dt, -I_lim, I_lim)
     G_H,k = G_min + (G_max - G_min) sigmoid(alpha I_k + beta)

@@ -1,4 +1,4 @@
-"""Metric definitions (DESIGN.md section 6) on hand-made traces."""
+"""Metric definitions (docs/models.md, Metrics) on hand-made traces."""
 
 from __future__ import annotations
 
