@@ -8,6 +8,7 @@ the composed config becomes an object (:func:`validate`), and every message name
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -509,7 +510,9 @@ class LoggerConfig:
 # --------------------------------------------------------------------------- paths
 @dataclass
 class PathsConfig:
-    cache: str = "${oc.env:COMANIP_CACHE,outputs/cache}"
+    # COMANIP_CACHE if set, else the user's cache folder ($XDG_CACHE_HOME or ~/.cache)/comanip:
+    # the same artifacts whatever folder a command runs from
+    cache: str = "${comanip.cache:}"
 
     def validate(self) -> None:
         _check(bool(self.cache), "cache", "must not be empty")
@@ -750,8 +753,17 @@ def unique_dir(base: str) -> str:
     return _UNIQUE[base]
 
 
+def user_cache_dir() -> str:
+    """``COMANIP_CACHE``, else ``$XDG_CACHE_HOME/comanip``, else ``~/.cache/comanip``."""
+    if os.environ.get("COMANIP_CACHE"):
+        return os.environ["COMANIP_CACHE"]
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return str(Path(base) / "comanip")
+
+
 def register_configs() -> None:
     OmegaConf.register_new_resolver("comanip.unique", unique_dir, use_cache=True, replace=True)
+    OmegaConf.register_new_resolver("comanip.cache", user_cache_dir, replace=True)
     cs = ConfigStore.instance()
     cs.store(name="config_schema", node=Config)
     for group, options in SCHEMAS.items():

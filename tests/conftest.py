@@ -12,8 +12,9 @@ from hydra.core.global_hydra import GlobalHydra
 from comanip import CONF_DIR
 
 # artifacts the tests build on demand (the default trial store, the Pareto scalers) go into a
-# cache of this session, shared with the commands tests run in subprocesses
-os.environ.setdefault("COMANIP_CACHE", tempfile.mkdtemp(prefix="comanip-test-cache-"))
+# cache of this test run, shared with the commands tests run in subprocesses, and never into
+# the user's own cache (a test run's time and results must not depend on what is there)
+os.environ["COMANIP_CACHE"] = tempfile.mkdtemp(prefix="comanip-test-cache-")
 
 
 @pytest.fixture

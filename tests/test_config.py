@@ -149,3 +149,15 @@ def test_compose_is_plain_dictconfig():
     cfg = comanip.compose(["agent=fixed_min"])
     assert OmegaConf.select(cfg, "agent.gain") == "min"
     assert "hydra" not in cfg
+
+
+def test_cache_is_per_user_unless_comanip_cache_is_set(monkeypatch, tmp_path):
+    from comanip.config import user_cache_dir
+
+    monkeypatch.delenv("COMANIP_CACHE", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert user_cache_dir() == str(tmp_path / "xdg" / "comanip")
+    monkeypatch.chdir(tmp_path)  # not relative to the working folder
+    assert comanip.compose([]).paths.cache == str(tmp_path / "xdg" / "comanip")
+    monkeypatch.setenv("COMANIP_CACHE", str(tmp_path / "mine"))
+    assert comanip.compose([]).paths.cache == str(tmp_path / "mine")
