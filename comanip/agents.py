@@ -26,6 +26,7 @@ from torchrl.envs.transforms import ObservationNorm
 from torchrl.modules import MLP, QValueActor
 
 from comanip.checkpoints import CheckpointError, check_matches, load_checkpoint
+from comanip.env import obs_size
 
 
 class ConstantPolicy(TensorDictModuleBase):
@@ -68,12 +69,6 @@ def make_policy(cfg: DictConfig) -> TensorDictModuleBase:
 
 # --------------------------------------------------------------------------- DDQN
 POLICY_KEYS = ("hidden",)  # the agent settings that decide the network's shape
-
-
-def obs_size(cfg: DictConfig) -> int:
-    from comanip.env import OBS_CHANNELS
-
-    return int(cfg.env.obs_ticks) * len(OBS_CHANNELS)
 
 
 def make_ddqn_policy(cfg: DictConfig) -> TensorDictSequential:

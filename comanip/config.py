@@ -338,7 +338,7 @@ class FixedAgentConfig:
 
     def validate(self) -> None:
         _check(self.kind == "fixed", "kind", "must be 'fixed' for this schema")
-        _check(self.gain in ("min", "nom", "max"), "gain", f"min|nom|max, got '{self.gain}'")
+        _check(self.gain in CONDITIONS, "gain", f"min|nom|max, got '{self.gain}'")
 
 
 @dataclass
@@ -520,6 +520,7 @@ class PathsConfig:
 
 # --------------------------------------------------------------------------- data
 CONDITIONS = ("min", "nom", "max")  # fixed-gain conditions of the thesis protocol
+ALL_CONDITIONS = (*CONDITIONS, "adaptive")  # what a recorded trial may be
 
 
 @dataclass

@@ -37,6 +37,7 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict
 from tqdm.auto import tqdm
 
+from comanip.config import ALL_CONDITIONS, CONDITIONS, FITTS_IDS, PlantConfig
 from comanip.errors import UserError
 from comanip.utils import check_writable, excerpt, sweep_stale_temporaries
 
@@ -49,8 +50,8 @@ TRIAL_COLUMNS = (
     "F_r_missing", "file",
 )  # fmt: skip
 EXPORT_FORMAT = "comanip-export/1"  # manifest.json of a CSV export: what may be replaced
-CSV_CONDITIONS = ("min", "nom", "max", "adaptive")
-DT = 1.0 / 125.0
+CSV_CONDITIONS = ALL_CONDITIONS
+DT = PlantConfig.dt  # the store format's sample interval: 125 Hz, the thesis' rate
 DT_TOLERANCE = 0.05
 
 
@@ -327,7 +328,7 @@ def collect_synthetic(cfg: DictConfig, progress: bool = True) -> tuple[list[dict
     from comanip.evaluation import run_episodes
 
     trials = protocol(cfg)
-    gains = {c: float(cfg.plant[f"G_{c}"]) for c in ("min", "nom", "max")}
+    gains = {c: float(cfg.plant[f"G_{c}"]) for c in CONDITIONS}
     reset = {
         "subject": torch.tensor([t["subject"] for t in trials]),
         "fitts_id": torch.tensor([float(t["id"]) for t in trials]),
@@ -446,7 +447,7 @@ def read_manifest(folder: Path, errors: _Errors, allow_outside: bool = False) ->
         entry = {"file": rec["file"], "row": r}
         entry["subject_label"] = _label_cell(rec["subject"], r, errors)
         fid = _int_cell(rec["id"], "manifest.csv", r, "id", errors)
-        if fid is not None and fid not in (4, 6):
+        if fid is not None and fid not in FITTS_IDS:
             errors.add("manifest.csv", r, "id", f"must be 4 or 6, got {fid}")
         entry["id"] = fid
         if rec["condition"] not in CSV_CONDITIONS:

@@ -45,6 +45,11 @@ TRACE_KEYS = ("x", "v", "F_h", "F_r", "G_H", "K_HII", "d2t")
 OBS_CHANNELS = ("v", "F_h", "G_H", "K_HII")
 
 
+def obs_size(cfg: DictConfig) -> int:
+    """Length of the agent's observation: ``env.obs_ticks`` ticks of the four channels."""
+    return int(cfg.env.obs_ticks) * len(OBS_CHANNELS)
+
+
 def fixed_gain(cfg: DictConfig) -> float:
     """G_H pinned by the agent (NaN for adaptive controllers)."""
     if cfg.agent.kind == "fixed":
@@ -96,7 +101,7 @@ class CoManipEnv(EnvBase):
         n = self.n
         shape = (n,)
         self.observation_spec = Composite(
-            obs=Unbounded(shape=(n, self.obs_ticks * len(OBS_CHANNELS))),
+            obs=Unbounded(shape=(n, obs_size(self.cfg))),
             G_H=Bounded(self.cfg.plant.G_min, self.cfg.plant.G_max, shape=shape),
             K_HII=Bounded(-1.0, 1.0, shape=shape),
             d2t=Unbounded(shape=shape),

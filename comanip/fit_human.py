@@ -30,6 +30,7 @@ from tqdm.auto import tqdm  # noqa: E402
 from comanip import CONF_PATH
 from comanip.analysis import COLORS, PROFILE_POINTS, normalized_profile, trial_metrics  # noqa: E402
 from comanip.checkpoints import load_checkpoint, save_checkpoint  # noqa: E402
+from comanip.config import CONDITIONS as FIXED  # noqa: E402
 from comanip.config import validate  # noqa: E402
 from comanip.cvae import CHANNELS, build, cache_path, fit_settings, kl_divergence, step  # noqa: E402
 from comanip.data import TrialStore, resolve_store  # noqa: E402
@@ -38,7 +39,6 @@ from comanip.task import zone_width  # noqa: E402
 from comanip.utils import run_command, seed_everything, write_json  # noqa: E402
 
 log = logging.getLogger(__name__)
-FIXED = ("min", "nom", "max")
 COMPARED = ("F_ave", "movement_time", "effort")  # within 20 % of the data
 ALSO = ("v_ave", "jerk", "success")
 

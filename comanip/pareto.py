@@ -21,12 +21,11 @@ import numpy as np
 import torch
 
 from comanip import CONF_PATH
+from comanip.config import CONDITIONS as FIXED
 from comanip.config import validate
 from comanip.data import DataError, TrialStore, resolve_store
 from comanip.metrics import lowpass_alpha
 from comanip.utils import run_command, write_json
-
-FIXED = ("min", "nom", "max")
 
 
 @dataclass
