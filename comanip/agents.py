@@ -14,7 +14,6 @@ agent's decisions); they are frozen and read no agent weights.
 from __future__ import annotations
 
 import hashlib
-import json
 from pathlib import Path
 
 import torch
@@ -27,6 +26,7 @@ from torchrl.modules import MLP, QValueActor
 
 from comanip.checkpoints import CheckpointError, check_matches, load_checkpoint
 from comanip.env import obs_size
+from comanip.keys import USE, digest, section_key
 
 
 class ConstantPolicy(TensorDictModuleBase):
@@ -118,31 +118,28 @@ def _file_hash(path: Path) -> str:
 
 
 def training_key(cfg: DictConfig) -> str:
-    """What a trained agent depends on: its settings, the seed, the task, the controller
-    around it, the reward, and the exact person and estimator it was trained with."""
+    """What a trained agent depends on: the key fields of every section that shapes its
+    training (comanip.keys), the seed and the task, the reward's actual scalers and weight,
+    and the exact person and estimator it was trained with (their files' hashes)."""
     from comanip.cvae import resolve_human_checkpoint
     from comanip.intent import resolve_intent_checkpoint
     from comanip.pareto import make_reward
 
-    keys = ("agent", "plant", "task", "schedule", "env", "safety", "faults")
-    parts = {k: OmegaConf.to_container(cfg[k], resolve=True) for k in keys}
-    parts["agent"].pop("checkpoint", None)
+    sections = ("agent", "plant", "task", "schedule", "env", "safety", "faults", "human")
+    parts = {k: section_key(cfg, k, USE) for k in sections}
     parts["id"], parts["seed"] = int(cfg.id), int(cfg.seed)
-    reward = make_reward(cfg)
-    parts["reward"] = {"w": reward.w, "scalers": reward.scalers.to_dict() if reward.scalers else
-                       [reward.effort_scale, reward.jerk_scale]}  # fmt: skip
-    if reward.time_cost:  # only when set, so agents trained with the thesis' reward keep their key
-        parts["reward"]["time_cost"] = reward.time_cost
-    if cfg.human.kind == "cvae":  # the fitted model and how it is simulated
-        h = cfg.human
-        parts["human"] = [_file_hash(resolve_human_checkpoint(cfg)), float(h.xi_0),
-                          float(h.xi_lambda), float(h.force_limit)]  # fmt: skip
-    else:
-        parts["human"] = OmegaConf.to_container(cfg.human) | {"panel": dict(cfg.panel)}
+    reward = make_reward(cfg)  # the content of the scalers, wherever they were read from
+    parts["reward"] = section_key(cfg, "reward", USE) | {
+        "w": reward.w,
+        "scalers": reward.scalers.to_dict() if reward.scalers else None,
+    }
+    if cfg.human.kind == "cvae":  # the fitted model itself
+        parts["human_checkpoint"] = _file_hash(resolve_human_checkpoint(cfg))
+    else:  # the synthetic people
+        parts["panel"] = section_key(cfg, "panel", USE)
     if cfg.intent.kind != "none":
         parts["intent"] = _file_hash(resolve_intent_checkpoint(cfg))
-    text = json.dumps(parts, sort_keys=True, default=str)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    return digest(parts)
 
 
 def resolve_agent_checkpoint(cfg: DictConfig, say=print) -> Path:

@@ -19,6 +19,9 @@ from omegaconf import MISSING, DictConfig, OmegaConf
 from comanip.errors import UserError
 
 FITTS_IDS = (4, 6)
+# field metadata read by comanip.keys: what a field changes (default: the fitted artifact)
+NOT_IN_KEY = {"key": "none"}  # no artifact: a location, a switch of the console
+USE_ONLY = {"key": "use"}  # not the fitted model of its section, but what is built with it
 
 
 class ConfigError(UserError):
@@ -147,8 +150,9 @@ class ParametricHumanConfig:
 class CVAEHumanConfig:
     """The learned person (thesis section 2.4): C-VAE with a conv encoder and LSTM decoder."""
 
-    kind: str = "cvae"
-    checkpoint: str = "auto"  # auto: the cache (fitted on demand on the fixed-gain trials)
+    kind: str = field(default="cvae", metadata=NOT_IN_KEY)
+    # auto: the cache (fitted on demand on the fixed-gain trials)
+    checkpoint: str = field(default="auto", metadata=NOT_IN_KEY)
     window: int = 40  # ticks of (F_h, v, G_H, d2t) the encoder reads
     channels: list[int] = field(default_factory=lambda: [8, 16])  # 1-D conv layers, stride 2
     kernel: int = 5
@@ -170,9 +174,11 @@ class CVAEHumanConfig:
     # spread of F_ave across simulated episodes of one condition matches the spread across
     # one subject's trials (README); 1 (the prior's scale) drives the decoder off its
     # posterior and it under-pushes at low gains
-    xi_0: float = 0.2
-    xi_lambda: float = 0.05  # m: the noise shrinks as exp(-|d2t| / lambda) near the target
-    force_limit: float = 150.0  # N, a physical bound on what the model may output
+    xi_0: float = field(default=0.2, metadata=USE_ONLY)
+    # m: the noise shrinks as exp(-|d2t| / lambda) near the target
+    xi_lambda: float = field(default=0.05, metadata=USE_ONLY)
+    # N, a physical bound on what the model may output
+    force_limit: float = field(default=150.0, metadata=USE_ONLY)
     lr: float = 0.001
     batch: int = 64  # trials per gradient step
     epochs: int = 25
@@ -199,9 +205,11 @@ class CVAEHumanConfig:
 class IntentConfig:
     """The intent estimator (thesis Table 3.1) and how it is labelled and fitted."""
 
-    kind: str = "none"  # none: K_HII = 0 (the schedule then holds G_nom); ann: the MLP
+    # none: K_HII = 0 (the schedule then holds G_nom); ann: the MLP
+    kind: str = field(default="none", metadata=NOT_IN_KEY)
     window: int = 40  # ticks of (v, F_h) the estimator reads
-    checkpoint: str = "auto"  # auto: the cache (fitted on demand); or a path
+    # auto: the cache (fitted on demand); or a path
+    checkpoint: str = field(default="auto", metadata=NOT_IN_KEY)
     # labels (thesis section 3.2)
     threshold: float = 0.015  # m/s: moving once v exceeds it
     peak_smoothing: float = 0.1  # s moving average on F_h before finding its peak
@@ -260,7 +268,8 @@ class EnvConfig:
     decision_ticks: int = 40  # ticks per agent decision (one env step)
     obs_ticks: int = 10  # ticks of (v, F_h, G_H, K_HII) in the agent's observation
     multipliers: list[float] = field(default_factory=lambda: [5.0, 2.0, 1.0, 0.5, 0.2])
-    record: bool = False  # keep every tick (x, v, F_h, F_r, G_H, K_HII, d2t) for analysis
+    # keep every tick (x, v, F_h, F_r, G_H, K_HII, d2t) for analysis
+    record: bool = field(default=False, metadata=NOT_IN_KEY)
     jerk_cutoff: float = 10.0  # Hz, first-order low-pass on v before differencing for jerk
 
     def validate(self) -> None:
@@ -306,8 +315,10 @@ class RewardConfig:
     """r = -(w P + (1 - w) J) over each decision chunk, P and J scaled to about [0, 1]."""
 
     w: Any = 0.65  # a float in [0, 1], or "auto": the Pareto analysis' choice
-    scalers: str = "auto"  # auto: Pareto scalers fitted on the store (cached); a pareto.json;
+    # auto: Pareto scalers fitted on the store (cached); a pareto.json (its content is keyed,
+    # not its path);
     # or none: the fixed scales below (P / effort_scale, J / jerk_scale)
+    scalers: str = field(default="auto", metadata=NOT_IN_KEY)
     effort_scale: float = 2.0  # J (N m) per chunk mapped to 1, only with scalers=none
     jerk_scale: float = 1.0  # (m/s^3)^2 s per chunk mapped to 1, only with scalers=none
     time_cost: float = 0.0  # not in the thesis: added to every chunk before the episode ends,
@@ -363,7 +374,8 @@ class DDQNAgentConfig:
     """
 
     kind: str = "ddqn"
-    checkpoint: str = "none"  # a trained agent (train's checkpoints/final.pt) for evaluate
+    # a trained agent (train's checkpoints/final.pt) for evaluate
+    checkpoint: str = field(default="none", metadata=NOT_IN_KEY)
     episodes: int = 21000
     batch_size: int = 512
     memory: int = 50000  # replay buffer, transitions

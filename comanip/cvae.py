@@ -14,8 +14,6 @@ and steps once a tick (no re-running of the decoder over the window).
 
 from __future__ import annotations
 
-import hashlib
-import json
 from pathlib import Path
 
 import torch
@@ -25,6 +23,7 @@ from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torch import nn
 
 from comanip.checkpoints import CheckpointError, check_matches, load_checkpoint, resolve_artifact
+from comanip.keys import digest, section_key
 
 CHANNELS = ("F_h", "v", "G_H", "d2t")
 SHAPE_KEYS = (
@@ -245,18 +244,12 @@ class _OneSubject:
 
 # --------------------------------------------------------------------------- checkpoints
 def fit_settings(cfg: DictConfig) -> dict:
-    h = OmegaConf.to_container(cfg.human, resolve=True)
-    keys = ("window", "channels", "kernel", "latent", "hidden", "condition_on_id",
-            "condition_on_gain", "rollout_velocity_weight", "kl_weight",
-            "force_input_noise", "slow_weight", "rollout_epochs", "rollout_batch", "rollout_lr",
-            "rollout_hold", "rollout_force_weight", "lr", "batch", "epochs", "patience", "fit_seed",
-            "train_fraction")  # fmt: skip
-    return {k: h[k] for k in keys}
+    """Everything about the C-VAE fit that changes the model (its key fields)."""
+    return section_key(cfg, "human")
 
 
 def cache_path(cfg: DictConfig, data_hash: str) -> Path:
-    text = json.dumps({"data": data_hash, "fit": fit_settings(cfg)}, sort_keys=True)
-    key = hashlib.sha256(text.encode()).hexdigest()[:16]
+    key = digest({"data": data_hash, "fit": fit_settings(cfg)})
     return Path(cfg.paths.cache) / "human" / f"cvae-{key}.pt"
 
 

@@ -11,18 +11,17 @@
 
 from __future__ import annotations
 
-import hashlib
-import json
 from pathlib import Path
 
 import numpy as np
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
 from comanip.checkpoints import CheckpointError, check_matches, load_checkpoint, resolve_artifact
+from comanip.keys import digest, section_key
 
 CLASSES = ("accelerate", "decelerate", "no_change")
 ACCELERATE, DECELERATE, NO_CHANGE = 0, 1, 2
@@ -135,17 +134,12 @@ class NoIntent(TensorDictModuleBase):
 
 # --------------------------------------------------------------------------- checkpoints
 def fit_settings(cfg: DictConfig) -> dict:
-    """Everything about the intent fit that changes the resulting network."""
-    keys = ("window", "threshold", "peak_smoothing", "hidden", "leaky_slope", "l2", "lr", "batch",
-            "epochs", "patience", "fit_seed")  # fmt: skip
-    out = {k: OmegaConf.to_container(cfg.intent, resolve=True)[k] for k in keys}
-    out["split"] = OmegaConf.to_container(cfg.split, resolve=True)
-    return out
+    """Everything about the intent fit that changes the resulting network (its key fields)."""
+    return section_key(cfg, "intent") | {"split": section_key(cfg, "split")}
 
 
 def cache_path(cfg: DictConfig, data_hash: str) -> Path:
-    text = json.dumps({"data": data_hash, "fit": fit_settings(cfg)}, sort_keys=True)
-    key = hashlib.sha256(text.encode()).hexdigest()[:16]
+    key = digest({"data": data_hash, "fit": fit_settings(cfg)})
     return Path(cfg.paths.cache) / "intent" / f"intent-{key}.pt"
 
 

@@ -10,7 +10,6 @@ to put the most winners on the front (the thesis found w = 0.65 with 8 of 11 on 
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import dataclass
 from functools import lru_cache
@@ -24,6 +23,7 @@ from comanip import CONF_PATH
 from comanip.config import CONDITIONS as FIXED
 from comanip.config import validate
 from comanip.data import DataError, TrialStore, resolve_store
+from comanip.keys import digest, section_key
 from comanip.metrics import lowpass_alpha
 from comanip.utils import run_command, write_json
 
@@ -174,16 +174,13 @@ class Reward:
 
 
 def settings(cfg) -> dict:
-    """What the analysis depends on besides the data (its cache key)."""
-    pc = cfg.pareto
-    return {"w_step": float(pc.w_step), "group_by": list(pc.group_by),
-            "n_quantiles": int(pc.n_quantiles), "chunk": int(cfg.env.decision_ticks),
-            "jerk_cutoff": float(cfg.env.jerk_cutoff)}  # fmt: skip
+    """What the analysis depends on besides the data (its cache key): the pareto section and
+    the env's (the chunk length and the jerk filter among them)."""
+    return {"pareto": section_key(cfg, "pareto"), "env": section_key(cfg, "env")}
 
 
 def cache_path(cfg, data_hash: str) -> Path:
-    text = json.dumps({"data": data_hash, **settings(cfg)}, sort_keys=True)
-    key = hashlib.sha256(text.encode()).hexdigest()[:16]
+    key = digest({"data": data_hash, **settings(cfg)})
     return Path(cfg.paths.cache) / "pareto" / f"pareto-{key}.json"
 
 

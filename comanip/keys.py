@@ -1,0 +1,64 @@
+"""Cache keys derived from the schemas, never listed by hand.
+
+Every field of a config schema changes the artifacts built from its section unless the field
+says otherwise in its metadata (``comanip.config.NOT_IN_KEY`` / ``USE_ONLY``):
+
+    checkpoint: str = field(default="auto", metadata=NOT_IN_KEY)  # where it is, not what it is
+    xi_0: float = field(default=0.2, metadata=USE_ONLY)           # how a fitted model is used
+
+``NOT_IN_KEY`` fields change no artifact; ``USE_ONLY`` fields do not change the fitted model of
+their section but do change what is built with it downstream (an agent trained against the
+learned person depends on how that person is simulated). So a new schema field is in every
+key by default: forgetting to mark it costs a refit, never a stale artifact.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import fields
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from comanip.config import (
+    SCHEMAS,
+    DataConfig,
+    DeployConfig,
+    FidelityConfig,
+    ParetoConfig,
+    RewardConfig,
+    TrainConfig,
+)
+
+# the sections that are not config groups (one schema each, always present)
+SECTIONS = {"pareto": ParetoConfig, "reward": RewardConfig, "train": TrainConfig,
+            "fidelity": FidelityConfig, "data": DataConfig, "deploy": DeployConfig}  # fmt: skip
+
+FIT = ("fit",)  # the fitted artifact of a section
+USE = ("fit", "use")  # what is built with it
+
+
+def schema_of(cfg: DictConfig, section: str) -> type:
+    """The dataclass schema of a composed section (by its ``kind`` where a group has options)."""
+    if section in SECTIONS:
+        return SECTIONS[section]
+    options = SCHEMAS[section]
+    if len(options) == 1:
+        return next(iter(options.values()))
+    return options[str(cfg[section].kind)]
+
+
+def key_fields(schema: type, levels: tuple[str, ...] = FIT) -> list[str]:
+    return [f.name for f in fields(schema) if f.metadata.get("key", "fit") in levels]
+
+
+def section_key(cfg: DictConfig, section: str, levels: tuple[str, ...] = FIT) -> dict[str, Any]:
+    """The values of a section's key fields."""
+    node = OmegaConf.to_container(cfg[section], resolve=True)
+    return {name: node[name] for name in key_fields(schema_of(cfg, section), levels)}
+
+
+def digest(parts: Any) -> str:
+    text = json.dumps(parts, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]

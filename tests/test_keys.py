@@ -1,0 +1,71 @@
+"""Cache keys come from the schemas: a new field is in every key unless it is marked."""
+
+from __future__ import annotations
+
+from dataclasses import field, make_dataclass
+
+import pytest
+from omegaconf import OmegaConf
+
+import comanip
+from comanip import keys
+from comanip.config import NOT_IN_KEY, SCHEMAS, USE_ONLY, derive
+
+SECTIONS = [(group, name) for group, options in SCHEMAS.items() for name in options]
+SECTIONS += [(section, section) for section in keys.SECTIONS]
+
+
+def _config_for(group: str, name: str):
+    """A composed config whose ``group`` section is the option ``name``."""
+    overrides = {("human", "cvae"): ["human=cvae"], ("agent", "fixed"): ["agent=fixed_nom"],
+                 ("agent", "ann"): ["agent=ann"], ("agent", "ddqn"): ["agent=ddqn"],
+                 ("robot", "ur_rtde"): ["robot=ur_rtde", "robot.host=h"],
+                 ("sensor", "netft"): ["sensor=netft", "sensor.host=h"],
+                 ("source", "csv"): ["source=csv", "source.path=p"],
+                 ("source", "store"): ["source=store"]}  # fmt: skip
+    return comanip.compose(overrides.get((group, name), []))
+
+
+def _with_extra_field(cfg, group, name, monkeypatch, value, metadata):
+    """``cfg`` with a new field ``extra`` in the section's schema, set to ``value``."""
+    schema = keys.schema_of(cfg, group)
+    extended = make_dataclass(f"{schema.__name__}Plus",
+                              [("extra", int, field(default=0, metadata=metadata))],
+                              bases=(schema,))  # fmt: skip
+    if group in keys.SECTIONS:
+        monkeypatch.setitem(keys.SECTIONS, group, extended)
+    else:
+        monkeypatch.setitem(SCHEMAS, group, {**SCHEMAS[group], name: extended})
+    node = OmegaConf.structured(extended)
+    node.merge_with(OmegaConf.masked_copy(cfg[group], list(cfg[group].keys())))
+    node.extra = value
+    return derive(cfg, **{group: node})
+
+
+@pytest.mark.parametrize(("group", "name"), SECTIONS, ids=[f"{g}-{n}" for g, n in SECTIONS])
+def test_a_new_field_changes_the_key_unless_marked(group, name, monkeypatch):
+    cfg = _config_for(group, name)
+    for metadata, levels, changes in [({}, keys.FIT, True), (USE_ONLY, keys.FIT, False),
+                                      (USE_ONLY, keys.USE, True), (NOT_IN_KEY, keys.USE, False)]:
+        a = _with_extra_field(cfg, group, name, monkeypatch, 0, metadata)
+        b = _with_extra_field(cfg, group, name, monkeypatch, 1, metadata)
+        ka, kb = keys.section_key(a, group, levels), keys.section_key(b, group, levels)
+        assert (ka != kb) == changes, (group, name, metadata, levels)
+
+
+def test_the_artifact_keys_follow_their_sections(intent_checkpoint):
+    from comanip import cvae, intent, pareto
+
+    base = comanip.compose(["human=cvae"])
+
+    def same(fn, *overrides):
+        return fn(base) == fn(comanip.compose(["human=cvae", *overrides]))
+
+    assert not same(intent.fit_settings, "intent.l2=0.01")
+    assert same(intent.fit_settings, "intent.checkpoint=/x.pt", "intent=ann")
+    assert not same(intent.fit_settings, "split=subject")
+    assert not same(cvae.fit_settings, "human.latent=4")
+    assert same(cvae.fit_settings, "human.xi_0=0.5", "human.checkpoint=/x.pt")
+    assert not same(pareto.settings, "pareto.n_quantiles=11")
+    assert not same(pareto.settings, "env.jerk_cutoff=5")
+    assert same(pareto.settings, "env.record=true")
