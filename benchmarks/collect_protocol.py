@@ -16,7 +16,7 @@ from pathlib import Path
 import torch
 
 import comanip
-from comanip.data import TrialStore, build_store
+from comanip.artifacts.store import TrialStore, build_store
 
 
 def peak_rss_mb() -> float:

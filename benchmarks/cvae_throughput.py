@@ -17,11 +17,11 @@ import torch
 from _common import env_rate
 
 import comanip
-from comanip.checkpoints import save_checkpoint
-from comanip.cvae import build
-from comanip.cvae import fit_settings as human_settings
-from comanip.intent import IntentNet
-from comanip.intent import fit_settings as intent_settings
+from comanip.artifacts.checkpoints import save_checkpoint
+from comanip.humans.cvae import build
+from comanip.humans.cvae import fit_settings as human_settings
+from comanip.intent.estimator import IntentNet
+from comanip.intent.estimator import fit_settings as intent_settings
 
 
 def main() -> None:

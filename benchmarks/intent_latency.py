@@ -22,9 +22,9 @@ from _common import env_rate
 from tensordict import TensorDict
 
 import comanip
-from comanip.checkpoints import save_checkpoint
-from comanip.intent import IntentEstimator, IntentNet, fit_settings
-from comanip.schedule import make_schedule
+from comanip.artifacts.checkpoints import save_checkpoint
+from comanip.intent.estimator import IntentEstimator, IntentNet, fit_settings
+from comanip.sim.schedule import make_schedule
 
 
 def tick_latency(cfg, ticks: int) -> np.ndarray:

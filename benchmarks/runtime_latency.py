@@ -27,11 +27,11 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 import comanip  # noqa: E402
-from comanip.agents import make_ddqn_policy, policy_manifest  # noqa: E402
-from comanip.checkpoints import save_checkpoint  # noqa: E402
-from comanip.intent import IntentNet  # noqa: E402
-from comanip.intent import fit_settings as intent_settings  # noqa: E402
-from comanip.runtime import Controller  # noqa: E402
+from comanip.agents.policies import make_ddqn_policy, policy_manifest  # noqa: E402
+from comanip.artifacts.checkpoints import save_checkpoint  # noqa: E402
+from comanip.intent.estimator import IntentNet  # noqa: E402
+from comanip.intent.estimator import fit_settings as intent_settings  # noqa: E402
+from comanip.robot.runtime import Controller  # noqa: E402
 
 
 def percentiles(ns: np.ndarray) -> dict[str, float]:

@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 import comanip
-from comanip.train import run
+from comanip.stages.train import run
 
 
 def main() -> None:

@@ -46,13 +46,13 @@ def compose(overrides: list[str] | None = None, *, check: bool = True) -> DictCo
 
 def make_env(cfg: DictConfig, batch_size: int = 1, **kwargs):
     """The batched co-manipulation env (a TorchRL ``EnvBase``) for a composed config."""
-    from comanip.env import make_env as _make_env
+    from comanip.episodes.env import make_env as _make_env
 
     return _make_env(cfg, batch_size=batch_size, **kwargs)
 
 
 def make_plant(cfg: DictConfig):
     """The discretized admittance + robot + cart model for a composed config."""
-    from comanip.plant import make_plant as _make_plant
+    from comanip.sim.plant import make_plant as _make_plant
 
     return _make_plant(cfg)

@@ -18,8 +18,8 @@ import hydra
 from omegaconf import DictConfig
 
 from comanip import CONF_PATH
+from comanip.artifacts.store import TrialStore, build_store, export_csv, store_path
 from comanip.config import validate
-from comanip.data import TrialStore, build_store, export_csv, store_path
 from comanip.utils import run_command, seed_everything, write_json
 
 log = logging.getLogger(__name__)

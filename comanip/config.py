@@ -19,7 +19,7 @@ from omegaconf import MISSING, DictConfig, OmegaConf
 from comanip.errors import UserError
 
 FITTS_IDS = (4, 6)
-# field metadata read by comanip.keys: what a field changes (default: the fitted artifact)
+# field metadata read by comanip.artifacts.keys: what a field changes (default: the fitted artifact)
 NOT_IN_KEY = {"key": "none"}  # no artifact: a location, a switch of the console
 USE_ONLY = {"key": "use"}  # not the fitted model of its section, but what is built with it
 
@@ -431,7 +431,7 @@ class TrainConfig:
 # --------------------------------------------------------------------------- safety
 @dataclass
 class SafetyConfig:
-    """The shield between every controller and the plant (comanip.safety)."""
+    """The shield between every controller and the plant (comanip.sim.safety)."""
 
     enabled: bool = True
     rate_limit: float = 5.0  # |dG_H/dt| per second
@@ -454,7 +454,7 @@ class SafetyConfig:
 # --------------------------------------------------------------------------- faults
 @dataclass
 class FaultsConfig:
-    """Sensor and actuator faults (comanip.faults); all zero = off. ``level`` scales them."""
+    """Sensor and actuator faults (comanip.sim.faults); all zero = off. ``level`` scales them."""
 
     level: float = 1.0
     force_noise: float = 0.0  # N, Gaussian, per tick
@@ -478,7 +478,7 @@ class EvalConfig:
     batch: int = 1024  # most episodes simulated at once
     traces: bool = True  # write per-tick traces of every episode
     confidence: float = 0.95
-    # a grid of cells in one run (comanip.comparison); empty lists: the configured one
+    # a grid of cells in one run (comanip.evaluation.comparison); empty lists: the configured one
     controllers: list[str] = field(default_factory=list)  # fixed_min|fixed_nom|fixed_max|ann|ddqn
     ids: list[int] = field(default_factory=list)
     humans: list[str] = field(default_factory=list)  # cvae | parametric | heldout

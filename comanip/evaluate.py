@@ -13,9 +13,9 @@ import hydra
 from omegaconf import DictConfig
 
 from comanip import CONF_PATH
-from comanip.agents import controller_name
+from comanip.agents.policies import controller_name
 from comanip.config import validate
-from comanip.evaluation import evaluate_config, format_table, write_outputs
+from comanip.episodes.rollout import evaluate_config, format_table, write_outputs
 from comanip.loggers import close_logger, log_row, make_logger
 from comanip.utils import run_command, seed_everything
 
@@ -39,7 +39,7 @@ def run(cfg: DictConfig, run_dir: Path) -> list[dict]:
 
 
 def run_comparison(cfg: DictConfig, run_dir: Path) -> list[dict]:
-    from comanip.comparison import run_grid, write_grid
+    from comanip.evaluation.comparison import run_grid, write_grid
 
     result = run_grid(cfg, run_dir, say=log.info)
     out = write_grid(run_dir, result, cfg)

@@ -38,8 +38,8 @@ def compose_cfg():
 def intent_checkpoint(tmp_path_factory):
     """An intent checkpoint of the Table 3.1 shape with untrained weights (for wiring tests)."""
     import comanip
-    from comanip.checkpoints import save_checkpoint
-    from comanip.intent import IntentNet, fit_settings
+    from comanip.artifacts.checkpoints import save_checkpoint
+    from comanip.intent.estimator import IntentNet, fit_settings
 
     cfg = comanip.compose([])
     path = tmp_path_factory.mktemp("ckpt") / "intent.pt"
@@ -52,8 +52,8 @@ def intent_checkpoint(tmp_path_factory):
 def human_checkpoint(tmp_path_factory):
     """A C-VAE checkpoint of the default shape with untrained weights (for wiring tests)."""
     import comanip
-    from comanip.checkpoints import save_checkpoint
-    from comanip.cvae import build, fit_settings
+    from comanip.artifacts.checkpoints import save_checkpoint
+    from comanip.humans.cvae import build, fit_settings
 
     cfg = comanip.compose(["human=cvae"])
     path = tmp_path_factory.mktemp("ckpt") / "human.pt"

@@ -16,9 +16,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import comanip
-from comanip.deploy import URRobot, clamp_speed
-from comanip.deploy import run as deploy
-from comanip.runtime import Controller, ExportError
+from comanip.robot.loop import URRobot, clamp_speed
+from comanip.robot.loop import run as deploy
+from comanip.robot.runtime import Controller, ExportError
 
 CFG = comanip.compose(["agent=fixed_nom", "human=parametric"])
 V_LIMIT = float(CFG.safety.v_limit)
@@ -166,7 +166,7 @@ def _nan_weight(spec, arrays):
     ids=["shield_off", "G_max_50", "looser_v_limit", "inf_force_range", "nan_weight", "no_shield"],
 )
 def test_export_that_could_command_more_is_refused(ann_controller, tmp_path, edit, match):
-    from comanip.runtime_build import reference_spec
+    from comanip.robot.export import reference_spec
 
     cfg = comanip.compose(["agent=ann", "human=parametric"])
     path = _export(tmp_path, ann_controller, edit)
@@ -233,7 +233,7 @@ def test_env_command_is_finite_and_bounded_whatever_the_force(stream):
 
 def test_env_and_runtime_stop_for_the_same_reason():
     env, _ = _env_commands([20.0] * 30 + [1e6])
-    from comanip.safety import stop_reason
+    from comanip.sim.safety import stop_reason
 
     assert stop_reason(env.sim["shield"]) == "force out of range"
 

@@ -17,10 +17,10 @@ import pytest
 import torch
 
 import comanip
-from comanip.checkpoints import load_checkpoint, save_checkpoint, tensor_hash
+from comanip.artifacts.checkpoints import load_checkpoint, save_checkpoint, tensor_hash
 from comanip.collect import run as collect
 from comanip.evaluate import run as evaluate
-from comanip.train import run as train
+from comanip.stages.train import run as train
 
 GOLDEN = Path(__file__).parent / "golden" / "behaviour.json"
 EVAL = ["human=parametric", "id=4", "eval.episodes=32", "eval.traces=false",
@@ -56,10 +56,10 @@ def seeded_checkpoint(path: Path, kind: str, module: torch.nn.Module, config: di
 @pytest.fixture(scope="module")
 def checkpoints(tmp_path_factory):
     """Intent and C-VAE checkpoints with seeded (untrained) weights: the same every run."""
-    from comanip.cvae import build
-    from comanip.cvae import fit_settings as human_settings
-    from comanip.intent import IntentNet
-    from comanip.intent import fit_settings as intent_settings
+    from comanip.humans.cvae import build
+    from comanip.humans.cvae import fit_settings as human_settings
+    from comanip.intent.estimator import IntentNet
+    from comanip.intent.estimator import fit_settings as intent_settings
 
     folder = tmp_path_factory.mktemp("behaviour")
     cfg = comanip.compose(["human=cvae"])

@@ -13,7 +13,7 @@ import pytest
 import torch
 
 import comanip
-from comanip.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from comanip.artifacts.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
 from comanip.utils import atomic_write
 
 STATE = {"w": torch.arange(4.0)}

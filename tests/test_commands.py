@@ -15,8 +15,8 @@ from pathlib import Path
 import pytest
 
 import comanip
+from comanip.artifacts.store import DataError, TrialStore, write_store
 from comanip.collect import run as collect
-from comanip.data import DataError, TrialStore, write_store
 
 GOLDEN = Path(__file__).parent / "golden" / "guards"
 COMMANDS = ("collect", "analyze", "fit_intent", "fit_human", "pareto", "train", "evaluate",
@@ -104,7 +104,7 @@ def test_root_home_and_working_dir_are_never_replaced(store, target, monkeypatch
     monkeypatch.setattr(os, "replace", forbidden)
     monkeypatch.chdir(tmp_path)
     path = {"/": Path("/"), "~": Path.home(), "cwd": Path.cwd()}[target]
-    from comanip.data import export_csv
+    from comanip.artifacts.store import export_csv
 
     with pytest.raises(DataError, match="root, home or working folder"):
         export_csv(store, path, overwrite=True)
@@ -114,7 +114,7 @@ def test_root_home_and_working_dir_are_never_replaced(store, target, monkeypatch
 
 
 def test_own_store_and_export_are_replaced_with_the_flag(store, tmp_path):
-    from comanip.data import export_csv
+    from comanip.artifacts.store import export_csv
 
     export_csv(store, tmp_path / "csv")
     with pytest.raises(DataError, match="pass data.overwrite=true"):

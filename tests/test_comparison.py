@@ -10,10 +10,10 @@ import pytest
 import torch
 
 import comanip
-from comanip.agents import fit_obs_norm, make_ddqn_policy, policy_manifest
-from comanip.checkpoints import save_checkpoint
-from comanip.comparison import bootstrap_ci, claims
+from comanip.agents.policies import fit_obs_norm, make_ddqn_policy, policy_manifest
+from comanip.artifacts.checkpoints import save_checkpoint
 from comanip.evaluate import run
+from comanip.evaluation.comparison import bootstrap_ci, claims
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ from omegaconf import OmegaConf
 import comanip
 from comanip import CONF_DIR
 from comanip.config import SCHEMAS, Config, ConfigError, validate
-from comanip.env import make_env
+from comanip.episodes.env import make_env
 
 GROUPS = sorted(p.name for p in CONF_DIR.iterdir() if p.is_dir())
 OPTIONS = [(g, f.stem) for g in GROUPS for f in sorted((CONF_DIR / g).glob("*.yaml"))]

@@ -7,8 +7,8 @@ import torch
 from tensordict import TensorDict
 
 import comanip
-from comanip.checkpoints import CheckpointError, save_checkpoint
-from comanip.cvae import (
+from comanip.artifacts.checkpoints import CheckpointError, save_checkpoint
+from comanip.humans.cvae import (
     CVAE,
     CVAEHuman,
     decoder_module,
@@ -18,7 +18,7 @@ from comanip.cvae import (
     load_cvae,
     xi,
 )
-from comanip.fit_human import batch_tensors
+from comanip.stages.fit_human import batch_tensors
 
 
 def model(seed: int = 0) -> CVAE:
@@ -94,7 +94,7 @@ def test_checkpoint_shape_mismatch_names_the_key(tmp_path):
     with pytest.raises(CheckpointError, match="hidden"):
         load_cvae(tmp_path / "h.pt", comanip.compose(["human=cvae", "human.hidden=64"]))
     with pytest.raises(CheckpointError, match="not a 'intent' checkpoint"):
-        from comanip.intent import load_intent_net
+        from comanip.intent.estimator import load_intent_net
 
         load_intent_net(tmp_path / "h.pt")
 
@@ -119,7 +119,7 @@ def test_cvae_person_plugs_into_the_env(tmp_path):
 def test_fit_human_command_on_a_small_store(tmp_path):
     import json
 
-    from comanip.fit_human import run as fit_human
+    from comanip.stages.fit_human import run as fit_human
 
     cfg = comanip.compose([
         "human=cvae", f"paths.cache={tmp_path / 'cache'}", "source.sessions=1",
@@ -151,7 +151,7 @@ def test_fit_human_command_on_a_small_store(tmp_path):
         assert (tmp_path / fig).stat().st_size > 10_000
     assert report["human_metrics"]["epochs_run"] == 2
     # the fit cached its metrics beside its checkpoint; a cache without them still reports
-    from comanip.cvae import resolve_human_checkpoint
+    from comanip.humans.cvae import resolve_human_checkpoint
 
     cached = resolve_human_checkpoint(cfg)
     assert json.loads(cached.with_suffix(".json").read_text())["epochs_run"] == 2
@@ -164,7 +164,7 @@ def test_fit_human_command_on_a_small_store(tmp_path):
 @pytest.fixture(scope="module")
 def default_fidelity(tmp_path_factory):
     """The default C-VAE (the cache's, fitted on demand, ~9 min) and its fidelity report."""
-    from comanip.fit_human import run as fit_human
+    from comanip.stages.fit_human import run as fit_human
 
     return fit_human(comanip.compose(["human=cvae"]), tmp_path_factory.mktemp("fit_human"))
 
@@ -176,7 +176,7 @@ def test_default_person_is_faithful_diverse_and_parks(panel, default_fidelity):
     episodes a cell, and the ANN controller's closed loop with the learned person."""
     import numpy as np
 
-    from comanip.evaluation import measure, run_episodes
+    from comanip.episodes.rollout import measure, run_episodes
 
     report = default_fidelity[panel]
     for c in report["cells"]:

@@ -13,8 +13,15 @@ import pandas as pd
 import pytest
 
 import comanip
+from comanip.artifacts.store import (
+    TICK_KEYS,
+    DataError,
+    TrialStore,
+    export_csv,
+    protocol,
+    store_path,
+)
 from comanip.collect import run as collect
-from comanip.data import TICK_KEYS, DataError, TrialStore, export_csv, protocol, store_path
 
 GOLDEN = Path(__file__).parent / "golden" / "import"
 
@@ -103,7 +110,7 @@ def test_explicit_store_is_not_overwritten(tmp_path):
 
 
 def test_interrupted_collect_leaves_no_store(tmp_path, monkeypatch):
-    import comanip.data as data
+    import comanip.artifacts.store as data
 
     def boom(*args, **kwargs):
         raise KeyboardInterrupt
@@ -320,7 +327,7 @@ def test_string_subject_labels_are_kept_with_an_index(tmp_path):
     assert [t["subject_label"] for t in store.trials] == ["S10", "s2", "P3", "S10"]
     # natural order of the labels: P3, s2, S10
     assert [t["subject"] for t in store.trials] == [2, 1, 0, 2]
-    from comanip.fit_intent import split_trials
+    from comanip.stages.fit_intent import split_trials
 
     cfg = comanip.compose([f"data.store={store.path}", "split=subject",
                            "split.holdout_subject=S10"])  # fmt: skip

@@ -5,9 +5,9 @@ from __future__ import annotations
 import json
 
 import comanip
-from comanip.analysis import trial_metrics
-from comanip.data import TrialStore
-from comanip.deploy import run
+from comanip.artifacts.store import TrialStore
+from comanip.episodes.analysis import trial_metrics
+from comanip.robot.loop import run
 
 
 def test_sim_deploy_keeps_125_hz_parks_and_writes_a_trial(intent_checkpoint, tmp_path):
@@ -58,7 +58,7 @@ def test_watchdog_stops_when_the_sensor_goes_silent(tmp_path):
 def test_realtime_is_undone_after_the_loop_and_a_refusal_is_only_a_notice(monkeypatch):
     import os
 
-    from comanip.deploy import realtime
+    from comanip.robot.loop import realtime
 
     before = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
     with realtime(10, lock_memory=False, say=lambda m: None) as granted:
@@ -79,7 +79,7 @@ def test_realtime_is_undone_after_the_loop_and_a_refusal_is_only_a_notice(monkey
 def test_cpu_steal_is_read_on_linux():
     import sys
 
-    from comanip.deploy import cpu_steal_seconds
+    from comanip.robot.loop import cpu_steal_seconds
 
     steal = cpu_steal_seconds()
     assert (steal is None) if not sys.platform.startswith("linux") else steal >= 0.0

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 import comanip
+from comanip.episodes.rollout import run_episodes
 from comanip.evaluate import run
-from comanip.evaluation import run_episodes
 
 ROW_KEYS = [
     "controller", "human", "id", "episodes", "success_rate", "effort", "jerk", "F_ave", "v_ave",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from comanip.faults import FaultLevels, Faults
+from comanip.sim.faults import FaultLevels, Faults
 
 
 def drive(levels: FaultLevels, F, v, seed=0, batch=1):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import comanip
-from comanip.evaluation import measure, run_episodes
+from comanip.episodes.rollout import measure, run_episodes
 
 GAINS = ("min", "nom", "max")
 EPISODES = 60

@@ -10,12 +10,10 @@ import torch
 from tensordict import TensorDict
 
 import comanip
-from comanip.checkpoints import CheckpointError, save_checkpoint
+from comanip.artifacts.checkpoints import CheckpointError, save_checkpoint
 from comanip.collect import run as collect
-from comanip.evaluation import measure, run_episodes
-from comanip.fit_intent import classification_report, fit_and_report, split_trials
-from comanip.fit_intent import run as fit_intent
-from comanip.intent import (
+from comanip.episodes.rollout import measure, run_episodes
+from comanip.intent.estimator import (
     ACCELERATE,
     DECELERATE,
     NO_CHANGE,
@@ -26,6 +24,8 @@ from comanip.intent import (
     phase_labels,
     windows,
 )
+from comanip.stages.fit_intent import classification_report, fit_and_report, split_trials
+from comanip.stages.fit_intent import run as fit_intent
 
 A, D_, N = ACCELERATE, DECELERATE, NO_CHANGE
 

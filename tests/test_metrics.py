@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from comanip.metrics import (
+from comanip.sim.metrics import (
     JerkMeter,
     effort,
     episode_metrics,

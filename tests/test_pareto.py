@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from comanip.metrics import effort, jerk
-from comanip.pareto import Scalers, chunk_measures, pareto_front
+from comanip.sim.metrics import effort, jerk
+from comanip.stages.pareto import Scalers, chunk_measures, pareto_front
 
 
 def test_pareto_front_by_hand():
@@ -49,7 +49,7 @@ def test_pareto_command_writes_scalers_front_and_w(store, tmp_path):
     import json
 
     import comanip
-    from comanip.pareto import run
+    from comanip.stages.pareto import run
 
     result = run(comanip.compose([f"data.store={store.path}"]), tmp_path)
     saved = json.loads((tmp_path / "pareto.json").read_text())

@@ -6,7 +6,7 @@ import torch
 
 import comanip
 from comanip.config import PanelConfig
-from comanip.people import Panel, min_jerk
+from comanip.humans.parametric import Panel, min_jerk
 
 
 def test_panel_is_drawn_from_seed_within_ranges():

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 import comanip
-from comanip.plant import discretize
+from comanip.sim.plant import discretize
 
 
 @pytest.fixture(scope="module")
@@ -54,7 +54,7 @@ def test_discretization_against_continuous_model():
     t = np.arange(0, 3.0, 0.008)
     u = 20.0 * np.sin(2 * np.pi * 0.5 * t)
     ref = control.forced_response(cont, T=t, U=u).outputs
-    plant = comanip.plant.Plant(m, 26.0, 0.0, 0.0, 0.005, dtype=torch.float64)
+    plant = comanip.sim.plant.Plant(m, 26.0, 0.0, 0.0, 0.005, dtype=torch.float64)
     v, _ = plant.simulate(torch.tensor(u)[None], 1.0)
     assert np.max(np.abs(v[0].numpy() - ref)) < 1e-3 * np.max(np.abs(ref))
 

@@ -9,11 +9,11 @@ import pytest
 import torch
 
 import comanip
-from comanip.agents import fit_obs_norm, make_ddqn_policy, policy_manifest
-from comanip.checkpoints import save_checkpoint
-from comanip.evaluation import run_episodes
-from comanip.runtime import Controller
-from comanip.safety import make_shield
+from comanip.agents.policies import fit_obs_norm, make_ddqn_policy, policy_manifest
+from comanip.artifacts.checkpoints import save_checkpoint
+from comanip.episodes.rollout import run_episodes
+from comanip.robot.runtime import Controller
+from comanip.sim.safety import make_shield
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +43,7 @@ def test_runtime_gives_the_envs_gain_sequence(intent_checkpoint, agent_checkpoin
     cfg = _configs(intent_checkpoint, agent_checkpoint)[agent]
     policy = None
     if agent == "ddqn":
-        from comanip.agents import make_policy
+        from comanip.agents.policies import make_policy
 
         policy = make_policy(cfg)
     eps = run_episodes(cfg, 2, seed=5, policy=policy)

@@ -11,8 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import comanip
-from comanip.evaluation import measure, run_episodes
-from comanip.safety import make_shield
+from comanip.episodes.rollout import measure, run_episodes
+from comanip.sim.safety import make_shield
 
 CFG = comanip.compose([])
 P = CFG.plant
@@ -100,8 +100,8 @@ def test_adaptive_controllers_still_park_under_moderate_faults(agent):
     """The trained estimator (and, for ddqn, the agent trained at ID 4 against the learned
     person, as experiment=robustness does) from the cache, trained on demand; the moderate
     fault preset on held-out people at ID 4: >= 90 % parked."""
-    from comanip.agents import make_policy, resolve_agent_checkpoint
-    from comanip.comparison import artifacts, cell_config, training_config
+    from comanip.agents.policies import make_policy, resolve_agent_checkpoint
+    from comanip.evaluation.comparison import artifacts, cell_config, training_config
 
     cfg = comanip.compose(["agent=ddqn", "faults=moderate", f"eval.controllers=[{agent}]",
                            "eval.humans=[heldout]"])  # fmt: skip

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from tensordict import TensorDict
 
-from comanip.schedule import GainSchedule
+from comanip.sim.schedule import GainSchedule
 
 
 def make():

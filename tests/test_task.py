@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from comanip.task import Task, fitts_id, zone_width
+from comanip.sim.task import Task, fitts_id, zone_width
 
 
 @pytest.mark.parametrize(("ID", "W"), [(4, 0.02667), (6, 0.00635)])

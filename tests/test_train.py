@@ -8,10 +8,10 @@ import pytest
 import torch
 
 import comanip
-from comanip.agents import make_policy
-from comanip.checkpoints import CheckpointError, load_checkpoint
+from comanip.agents.policies import make_policy
+from comanip.artifacts.checkpoints import CheckpointError, load_checkpoint
 from comanip.config import ConfigError
-from comanip.train import epsilon, run
+from comanip.stages.train import epsilon, run
 
 TINY = [
     "agent=ddqn", "human=parametric", "id=4", "agent.envs=4", "agent.batch_size=32",

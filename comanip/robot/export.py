@@ -21,10 +21,10 @@ def _linear_layers(module: torch.nn.Module, prefix: str) -> tuple[dict, int]:
 
 def build_spec(cfg: DictConfig, intent: str | Path | None = None,
                agent: str | Path | None = None) -> tuple[dict, dict[str, np.ndarray]]:  # fmt: skip
-    from comanip.env import fixed_gain
-    from comanip.plant import make_plant
-    from comanip.safety import make_shield
-    from comanip.schedule import make_schedule
+    from comanip.episodes.env import fixed_gain
+    from comanip.sim.plant import make_plant
+    from comanip.sim.safety import make_shield
+    from comanip.sim.schedule import make_schedule
 
     sched, plant, shield = make_schedule(cfg), make_plant(cfg), make_shield(cfg)
     G_fixed = fixed_gain(cfg)
@@ -40,7 +40,7 @@ def build_spec(cfg: DictConfig, intent: str | Path | None = None,
     }  # fmt: skip
     arrays: dict[str, np.ndarray] = {}
     if spec["intent"]:
-        from comanip.intent import load_intent_net, resolve_intent_checkpoint
+        from comanip.intent.estimator import load_intent_net, resolve_intent_checkpoint
 
         path = intent or resolve_intent_checkpoint(cfg)
         net, _ = load_intent_net(path, cfg)
@@ -49,7 +49,7 @@ def build_spec(cfg: DictConfig, intent: str | Path | None = None,
         arrays["intent/mean"] = net.mean.double().numpy()
         arrays["intent/std"] = net.std.double().numpy()
     if spec["agent"] == "ddqn":
-        from comanip.agents import load_ddqn_policy, resolve_agent_checkpoint
+        from comanip.agents.policies import load_ddqn_policy, resolve_agent_checkpoint
 
         path = agent or resolve_agent_checkpoint(cfg)
         policy = load_ddqn_policy(path, cfg)
@@ -62,9 +62,9 @@ def build_spec(cfg: DictConfig, intent: str | Path | None = None,
 
 def reference_spec(cfg: DictConfig) -> dict:
     """The plant and shield numbers of a config, to check an export against
-    (:meth:`comanip.runtime.Controller.from_export`)."""
-    from comanip.plant import make_plant
-    from comanip.safety import make_shield
+    (:meth:`comanip.robot.runtime.Controller.from_export`)."""
+    from comanip.sim.plant import make_plant
+    from comanip.sim.safety import make_shield
 
     p = cfg.plant
     return {

@@ -22,8 +22,13 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torch import nn
 
-from comanip.checkpoints import CheckpointError, check_matches, load_checkpoint, resolve_artifact
-from comanip.keys import digest, section_key
+from comanip.artifacts.checkpoints import (
+    CheckpointError,
+    check_matches,
+    load_checkpoint,
+    resolve_artifact,
+)
+from comanip.artifacts.keys import digest, section_key
 
 CHANNELS = ("F_h", "v", "G_H", "d2t")
 SHAPE_KEYS = (
@@ -280,7 +285,7 @@ def resolve_human_checkpoint(cfg: DictConfig, say=print) -> Path:
     """The checkpoint ``human.checkpoint`` names; ``auto`` fits one on the store if needed."""
 
     def fit(cfg, store, path):
-        from comanip.fit_human import fit_model
+        from comanip.stages.fit_human import fit_model
 
         fit_model(cfg, store, cache_to=path)
 

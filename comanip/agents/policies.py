@@ -1,8 +1,8 @@
 """Agents: the controllers that pick the multiplier of K_HII every decision.
 
 Fixed-gain and ANN-only controllers have no trainable parameters; they always choose the
-multiplier 1 (the fixed ones also pin G_H in the env, see :func:`comanip.env.fixed_gain`), so
-they run through the same env, trainer and evaluator as a learned agent.
+multiplier 1 (the fixed ones also pin G_H in the env, see
+:func:`comanip.episodes.env.fixed_gain`), so they run through the same env, trainer and evaluator as a learned agent.
 
 The DDQN agent (thesis layer two) is a TorchRL ``QValueActor`` over an MLP, behind an
 ``ObservationNorm`` whose statistics are fitted on the first collected batch and saved with the
@@ -24,9 +24,9 @@ from torchrl.data import Categorical
 from torchrl.envs.transforms import ObservationNorm
 from torchrl.modules import MLP, QValueActor
 
-from comanip.checkpoints import CheckpointError, check_matches, load_checkpoint
-from comanip.env import obs_size
-from comanip.keys import USE, digest, section_key
+from comanip.artifacts.checkpoints import CheckpointError, check_matches, load_checkpoint
+from comanip.artifacts.keys import USE, digest, section_key
+from comanip.episodes.env import obs_size
 
 
 class ConstantPolicy(TensorDictModuleBase):
@@ -119,11 +119,11 @@ def _file_hash(path: Path) -> str:
 
 def training_key(cfg: DictConfig) -> str:
     """What a trained agent depends on: the key fields of every section that shapes its
-    training (comanip.keys), the seed and the task, the reward's actual scalers and weight,
-    and the exact person and estimator it was trained with (their files' hashes)."""
-    from comanip.cvae import resolve_human_checkpoint
-    from comanip.intent import resolve_intent_checkpoint
-    from comanip.pareto import make_reward
+    training (comanip.artifacts.keys), the seed and the task, the reward's actual scalers and
+    weight, and the exact person and estimator it was trained with (their files' hashes)."""
+    from comanip.humans.cvae import resolve_human_checkpoint
+    from comanip.intent.estimator import resolve_intent_checkpoint
+    from comanip.stages.pareto import make_reward
 
     sections = ("agent", "plant", "task", "schedule", "env", "safety", "faults", "human")
     parts = {k: section_key(cfg, k, USE) for k in sections}
@@ -150,7 +150,7 @@ def resolve_agent_checkpoint(cfg: DictConfig, say=print) -> Path:
     run_dir = Path(cfg.paths.cache) / "agents" / f"ddqn-{training_key(cfg)}"
     final = run_dir / "checkpoints" / "final.pt"
     if not final.exists():
-        from comanip.train import run
+        from comanip.stages.train import run
 
         say(f"comanip: no trained DDQN agent for this setup yet (seed {cfg.seed}, id {cfg.id});"
             f" training it into {run_dir}")  # fmt: skip

@@ -25,7 +25,6 @@ import numpy as np  # noqa: E402
 from omegaconf import DictConfig, OmegaConf  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
-from comanip.analysis import PROFILE_POINTS, normalized_profile  # noqa: E402
 from comanip.config import (  # noqa: E402
     AnnAgentConfig,
     CVAEHumanConfig,
@@ -35,9 +34,10 @@ from comanip.config import (  # noqa: E402
     ParametricHumanConfig,
     derive,
 )
-from comanip.evaluation import csv_text, measure, run_episodes  # noqa: E402
-from comanip.metrics import METRICS, SCALED  # noqa: E402
-from comanip.task import zone_width  # noqa: E402
+from comanip.episodes.analysis import PROFILE_POINTS, normalized_profile  # noqa: E402
+from comanip.episodes.rollout import csv_text, measure, run_episodes  # noqa: E402
+from comanip.sim.metrics import METRICS, SCALED  # noqa: E402
+from comanip.sim.task import zone_width  # noqa: E402
 from comanip.utils import atomic_write, write_json  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -51,9 +51,9 @@ SUMMARY = ("success", "effort", "jerk", "F_ave", "v_ave", "movement_time", "over
 # --------------------------------------------------------------------------- cells
 def artifacts(cfg: DictConfig, say=print) -> dict[str, str]:
     """Explicit paths of what every cell shares, resolved (built if needed) once."""
-    from comanip.cvae import resolve_human_checkpoint
-    from comanip.intent import resolve_intent_checkpoint
-    from comanip.pareto import resolve_analysis
+    from comanip.humans.cvae import resolve_human_checkpoint
+    from comanip.intent.estimator import resolve_intent_checkpoint
+    from comanip.stages.pareto import resolve_analysis
 
     base = derive(cfg, human=_cvae_human(cfg), intent=_ann_intent(cfg))
     out = {"pareto": str(resolve_analysis(base, say=say))}
@@ -149,7 +149,7 @@ def grid(cfg: DictConfig) -> list[tuple]:
 
 def run_grid(cfg: DictConfig, run_dir: Path, say=print) -> dict:
     """Evaluate every cell; returns {rows, episodes, profiles} and writes the outputs."""
-    from comanip.agents import make_policy, resolve_agent_checkpoint
+    from comanip.agents.policies import make_policy, resolve_agent_checkpoint
 
     run_dir = Path(run_dir)
     arts = artifacts(cfg, say=say)

@@ -20,8 +20,13 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
-from comanip.checkpoints import CheckpointError, check_matches, load_checkpoint, resolve_artifact
-from comanip.keys import digest, section_key
+from comanip.artifacts.checkpoints import (
+    CheckpointError,
+    check_matches,
+    load_checkpoint,
+    resolve_artifact,
+)
+from comanip.artifacts.keys import digest, section_key
 
 CLASSES = ("accelerate", "decelerate", "no_change")
 ACCELERATE, DECELERATE, NO_CHANGE = 0, 1, 2
@@ -162,7 +167,7 @@ def resolve_intent_checkpoint(cfg: DictConfig, say=print) -> Path:
     """The checkpoint ``intent.checkpoint`` names; ``auto`` fits one on the store if needed."""
 
     def fit(cfg, store, path):
-        from comanip.fit_intent import fit_and_report
+        from comanip.stages.fit_intent import fit_and_report
 
         fit_and_report(cfg, store, out_dir=None, cache_to=path)
 

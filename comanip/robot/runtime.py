@@ -12,7 +12,7 @@ and returns the gain for this tick, the admittance's velocity command
 the simulator, the gain is decided on what was known before this tick: the intent window, the
 agent's observation and the shield take the previous force with this velocity; every
 ``decision_ticks`` the agent picks K_HII's multiplier; the estimator gives K_HII; the schedule
-integrates it; the shield filters the gain (the rules of :mod:`comanip.safety`; the env and
+integrates it; the shield filters the gain (the rules of :mod:`comanip.sim.safety`; the env and
 this runtime agree to 1e-6, a test).
 
 Why NumPy: the networks are small (a 5 x 50 MLP, a [200, 500, 200, 100] MLP), so a tick is a
@@ -44,7 +44,7 @@ def _mlp(x: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]], act) -> np.
 
 
 STOP_REASONS = ("", "velocity limit", "force out of range", "sensor fault", "command limit")
-VELOCITY, FORCE, SENSOR, COMMAND = 1, 2, 3, 4  # as comanip.safety
+VELOCITY, FORCE, SENSOR, COMMAND = 1, 2, 3, 4  # as comanip.sim.safety
 
 
 class ExportError(UserError):
@@ -249,7 +249,7 @@ class Controller:
     def from_checkpoints(cls, cfg, intent: str | Path | None = None,
                          agent: str | Path | None = None) -> Controller:  # fmt: skip
         """From a composed config and its checkpoints (``auto`` paths resolve via the cache)."""
-        from comanip.runtime_build import build_spec
+        from comanip.robot.export import build_spec
 
         spec, arrays = build_spec(cfg, intent=intent, agent=agent)
         return cls(spec, arrays)

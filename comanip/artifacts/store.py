@@ -325,7 +325,7 @@ def panel_config(cfg: DictConfig) -> DictConfig:
 def collect_synthetic(cfg: DictConfig, progress: bool = True) -> tuple[list[dict], list[dict]]:
     """Replay the protocol on the panel, all trials in one batch (so the data does not depend
     on a batch size setting)."""
-    from comanip.evaluation import run_episodes
+    from comanip.episodes.rollout import run_episodes
 
     trials = protocol(cfg)
     gains = {c: float(cfg.plant[f"G_{c}"]) for c in CONDITIONS}

@@ -146,7 +146,7 @@ def resolve_artifact(cfg, checkpoint: str, cache_path, fit, what: str, say=print
     config's trial store, fitting it there first (and saying so) when it is missing."""
     if checkpoint != "auto":
         return Path(checkpoint)
-    from comanip.data import resolve_store
+    from comanip.artifacts.store import resolve_store
 
     store = resolve_store(cfg, say=say)
     path = cache_path(cfg, store.data_hash)

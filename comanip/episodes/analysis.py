@@ -16,10 +16,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 
+from comanip.artifacts.store import TrialStore  # noqa: E402
 from comanip.config import ALL_CONDITIONS  # noqa: E402
-from comanip.data import TrialStore  # noqa: E402
-from comanip.metrics import METRICS, ONSET_FRACTION, episode_metrics, fitts_fit  # noqa: E402
-from comanip.task import zone_width  # noqa: E402
+from comanip.sim.metrics import METRICS, ONSET_FRACTION, episode_metrics, fitts_fit  # noqa: E402
+from comanip.sim.task import zone_width  # noqa: E402
 
 CONDITION_ORDER = ALL_CONDITIONS
 COLORS = {"min": "tab:blue", "nom": "tab:green", "max": "tab:red", "adaptive": "tab:purple"}

@@ -221,7 +221,7 @@ class ParametricHuman(TensorDictModuleBase):
 def make_human(cfg: DictConfig, dt: float) -> TensorDictModuleBase:
     """The person in the loop: ``human=parametric`` (the panel) or ``human=cvae`` (learned)."""
     if cfg.human.kind == "cvae":
-        from comanip.cvae import make_cvae_human
+        from comanip.humans.cvae import make_cvae_human
 
         return make_cvae_human(cfg)
     if cfg.human.kind != "parametric":

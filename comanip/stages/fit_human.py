@@ -1,0 +1,486 @@
+"""Fit the C-VAE person and report its fidelity: ``python -m comanip.fit_human``.
+
+Trains on the fixed-gain trials of the store (default: the synthetic store in the cache) with
+a trial-level train/validation split, early stopping on the validation loss, and writes into
+the run dir ``human.pt`` (also cached, where ``human.checkpoint=auto`` finds it),
+``human_metrics.json`` (validation reconstruction error and KL), and the fidelity report:
+closed-loop simulations with the learned person under the three fixed gains at ID 4 and 6
+side by side with the stored trials (``fidelity.json``, ``fig_fidelity_profiles.png``,
+``fig_fidelity_metrics.png``), their diversity across seeds, and the same comparison against
+a panel of other people (``fidelity.heldout_panel_seed``) the model never saw.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from omegaconf import DictConfig, OmegaConf  # noqa: E402
+from tqdm.auto import tqdm  # noqa: E402
+
+from comanip.artifacts.checkpoints import load_checkpoint, save_checkpoint  # noqa: E402
+from comanip.artifacts.store import TrialStore, resolve_store  # noqa: E402
+from comanip.config import CONDITIONS as FIXED  # noqa: E402
+from comanip.config import validate  # noqa: E402
+from comanip.episodes.analysis import COLORS, PROFILE_POINTS, normalized_profile, trial_metrics  # noqa: E402
+from comanip.episodes.rollout import measure, run_episodes  # noqa: E402
+from comanip.humans.cvae import CHANNELS, build, cache_path, fit_settings, kl_divergence, step  # noqa: E402
+from comanip.sim.task import zone_width  # noqa: E402
+from comanip.utils import seed_everything, write_json  # noqa: E402
+
+log = logging.getLogger(__name__)
+COMPARED = ("F_ave", "movement_time", "effort")  # within 20 % of the data
+ALSO = ("v_ave", "jerk", "success")
+
+
+# --------------------------------------------------------------------------- data
+def trial_channels(store: TrialStore, i: int) -> torch.Tensor:
+    a = store.trial(i)
+    D = float(store.manifest["D"])
+    x = np.stack([a["F_h"], a["v"], a["G_H"], D - a["x"]], 1)
+    return torch.from_numpy(x.astype(np.float32))
+
+
+def batch_tensors(seqs: list[torch.Tensor], window: int):
+    """Padded windows [B, T, window, 4], d2t [B, T], next-tick force [B, T], mask [B, T].
+
+    Before a trial the cart is at rest: force and velocity 0, the trial's first gain and d2t.
+    """
+    T = max(len(s) for s in seqs) - 1
+    B = len(seqs)
+    padded = torch.zeros(B, T + window, len(CHANNELS))
+    target = torch.zeros(B, T)
+    mask = torch.zeros(B, T, dtype=torch.bool)
+    for b, s in enumerate(seqs):
+        n = len(s) - 1
+        padded[b, : window - 1, 2:] = s[0, 2:]
+        padded[b, window - 1 : window - 1 + n + 1] = s
+        target[b, :n] = s[1:, 0]
+        mask[b, :n] = True
+    windows = padded.unfold(1, window, 1)[:, :T].transpose(2, 3)  # [B, T, window, 4]
+    return windows, windows[:, :, -1, 3], target, mask
+
+
+def split(idx: list[int], fraction: float, seed: int) -> tuple[list[int], list[int]]:
+    perm = torch.randperm(len(idx), generator=torch.Generator().manual_seed(seed))
+    order = [idx[i] for i in perm]
+    cut = int(round(fraction * len(order)))
+    return sorted(order[:cut]), sorted(order[cut:])
+
+
+# --------------------------------------------------------------------------- training
+def losses(model, seqs, ids, window, force_noise=0.0, gen=None, slow_weight=1.0):
+    """(reconstruction MSE, KL) over a batch of trials; ``gen`` given: training (z sampled,
+    noise on the encoder's force channel against exposure bias)."""
+    windows, d2t, target, mask = batch_tensors(seqs, window)
+    fitts_id = torch.tensor(ids, dtype=torch.float32)[:, None]
+    noise = None
+    if gen is not None:
+        noise = torch.randn(*windows.shape[:2], model.decoder.latent, generator=gen)
+        if force_noise > 0:
+            jitter = torch.randn(windows.shape[:-1], generator=gen) * force_noise * model.std[0]
+            windows = windows.clone()
+            windows[..., 0] += jitter
+    y, mu, logvar = model(windows, d2t, fitts_id, noise)
+    t = (target - model.mean[0]) / model.std[0]
+    m = mask.float()
+    if slow_weight != 1.0:  # parking: small corrective forces the MSE would otherwise ignore
+        slow = windows[:, :, -1, 1].abs() < 0.03
+        m = m * torch.where(slow, slow_weight, 1.0)
+    recon = ((y - t) ** 2 * m).sum() / m.sum()
+    kl = (kl_divergence(mu, logvar) * m).sum() / m.sum()
+    return recon, kl
+
+
+def fit_model(
+    cfg: DictConfig, store: TrialStore, cache_to: Path | None = None, progress: bool = True
+) -> tuple[object, dict]:
+    """Train on the fixed-gain trials; returns (model, metrics), writes the checkpoint."""
+    h = cfg.human
+    fixed = [i for i, t in enumerate(store.trials) if t["condition"] in FIXED]
+    if len(fixed) < 4:
+        raise ValueError("human: the store needs fixed-gain trials (min/nom/max) to fit the C-VAE")
+    train_idx, val_idx = split(fixed, float(h.train_fraction), int(h.fit_seed))
+    torch.manual_seed(int(h.fit_seed))
+    model = build(fit_settings(cfg))
+    seqs = {i: trial_channels(store, i) for i in fixed}
+    ids = {i: float(store.trials[i]["id"]) for i in fixed}
+    stacked = torch.cat([seqs[i] for i in train_idx])
+    model.mean.copy_(stacked.mean(0))
+    model.std.copy_(stacked.std(0).clamp_min(1e-6))
+    opt = torch.optim.Adam(model.parameters(), lr=float(h.lr))
+    gen = torch.Generator().manual_seed(int(h.fit_seed))
+    window, klw = int(h.window), float(h.kl_weight)
+    best, best_state, since, history = float("inf"), None, 0, []
+    quiet = None if progress else True
+    bar = tqdm(range(int(h.epochs)), desc="fit human", disable=quiet, leave=False)
+    # batches of trials of similar length (little padding), in a new random order each epoch
+    by_length = sorted(train_idx, key=lambda i: len(seqs[i]))
+    batches = [by_length[k : k + int(h.batch)] for k in range(0, len(by_length), int(h.batch))]
+    for epoch in bar:
+        model.train()
+        for b in torch.randperm(len(batches), generator=gen).tolist():
+            recon, kl = losses(model, [seqs[i] for i in batches[b]], [ids[i] for i in batches[b]],
+                               window, float(h.force_input_noise), gen,
+                               float(h.slow_weight))  # fmt: skip
+            loss = recon + klw * kl
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+            opt.step()
+        model.eval()
+        with torch.no_grad():
+            v_recon, v_kl = losses(model, [seqs[i] for i in val_idx], [ids[i] for i in val_idx],
+                                   window)  # fmt: skip
+        val = float(v_recon + klw * v_kl)
+        history.append({"epoch": epoch, "val_recon": float(v_recon), "val_kl": float(v_kl)})
+        bar.set_postfix(recon=f"{float(v_recon):.4f}", kl=f"{float(v_kl):.3f}")
+        if val < best - 1e-5:
+            best, since = val, 0
+            best_state = {k: v.clone() for k, v in model.state_dict().items()}
+        else:
+            since += 1
+            if h.patience and since >= int(h.patience):
+                break
+    bar.close()
+    model.load_state_dict(best_state)
+    rollout_history = []
+    if int(h.rollout_epochs) > 0:
+        rollout_history = finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress)
+    model.eval()
+    with torch.no_grad():
+        v_recon, v_kl = losses(model, [seqs[i] for i in val_idx], [ids[i] for i in val_idx], window)
+    metrics = {
+        "val_recon_mse_normalized": float(v_recon),
+        "val_recon_rmse_N": float(torch.sqrt(v_recon) * model.std[0]),
+        "val_kl": float(v_kl),
+        "epochs_run": len(history),
+        "train_trials": len(train_idx),
+        "validation_trials": len(val_idx),
+        "data_hash": store.data_hash,
+        "history": history,
+        "rollout_history": rollout_history,
+    }
+    manifest = {
+        "config": fit_settings(cfg), "data_hash": store.data_hash, "store": str(store.path),
+        "normalizer": {"channels": list(CHANNELS), "mean": model.mean.tolist(),
+                       "std": model.std.tolist()},
+        "val_recon_rmse_N": metrics["val_recon_rmse_N"],
+    }  # fmt: skip
+    if cache_to is not None:  # its metrics beside it, whoever asked for the fit
+        write_json(Path(cache_to).with_suffix(".json"), metrics)
+        save_checkpoint(cache_to, "human", model.state_dict(), manifest)
+    metrics["manifest"] = manifest
+    return model, metrics
+
+
+def cached_metrics(path: Path) -> dict:
+    """The metrics a cached fit wrote beside its checkpoint; for a checkpoint without them
+    (a cache from before they were written on every fit), what its manifest keeps."""
+    side = path.with_suffix(".json")
+    if side.exists():
+        return json.loads(side.read_text())
+    _, manifest = load_checkpoint(path, "human")
+    log.warning("no metrics beside %s: only the manifest's validation RMSE is known", path)
+    return {"val_recon_rmse_N": manifest["val_recon_rmse_N"], "val_kl": float("nan"),
+            "epochs_run": 0, "data_hash": manifest["data_hash"]}  # fmt: skip
+
+
+# --------------------------------------------------------------------------- closed loop
+def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: float,
+                 velocity_weight: float = 0.0):  # fmt: skip
+    """Free-running loss: the person drives the (differentiable) plant from rest at each
+    trial's gain; the simulated cart must follow the recorded one and stay where it parked.
+
+    Teacher forcing alone trains a person that never has to recover from its own errors
+    (exposure bias): in closed loop it stops short of the zone and never corrects.
+    """
+    B = len(seqs)
+    T = max(len(s) for s in seqs) + extend
+    x_rec = torch.zeros(B, T)
+    v_rec = torch.zeros(B, T)  # zero after the trial: parked
+    F_rec = torch.zeros(B, T)
+    mask_x = torch.zeros(B, T)
+    mask_F = torch.zeros(B, T)
+    G = torch.stack([s[0, 2] for s in seqs])
+    D = float(seqs[0][0, 3])  # d2t at rest = D (the cart starts at x = 0)
+    for b, s in enumerate(seqs):
+        n = len(s)
+        x_rec[b, :n] = D - s[:, 3]
+        x_rec[b, n:] = D - s[-1, 3]  # parked: it stays there
+        F_rec[b, :n] = s[:, 0]
+        v_rec[b, :n] = s[:, 1]
+        mask_x[b, : n + extend] = 1.0
+        mask_F[b, :n] = 1.0
+    fitts_id = torch.tensor(ids, dtype=torch.float32)
+    state = plant.initial_state(B)
+    win = torch.zeros(B, window, len(CHANNELS))
+    win[..., 2] = G[:, None]
+    win[..., 3] = D
+    hidden = model.decoder.lstm.hidden_size
+    h = torch.zeros(1, B, hidden)
+    c = torch.zeros(1, B, hidden)
+    F = torch.zeros(B)
+    x = torch.zeros(B)
+    v = torch.zeros(B)
+    xs, vs, Fs = [], [], []
+    for _ in range(T):
+        d2t = D - x
+        latest = torch.stack((F, v, G, d2t), -1)
+        F, win, h, c = step(model, win, h, c, latest, d2t, fitts_id, None, None)
+        x, v, _ = plant.step(state, F, G)
+        xs.append(x)
+        vs.append(v)
+        Fs.append(F)
+    xs, vs, Fs = torch.stack(xs, 1), torch.stack(vs, 1), torch.stack(Fs, 1)
+    ex = ((xs - x_rec) / 0.01) ** 2  # in centimetres
+    ev = ((vs - v_rec) / 0.1) ** 2  # a slow creep is cheap in position, not in velocity
+    eF = ((Fs - F_rec) / model.std[0]) ** 2
+    return ((ex + velocity_weight * ev) * mask_x).sum() / mask_x.sum() + force_weight * (
+        eF * mask_F
+    ).sum() / mask_F.sum()
+
+
+def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True) -> list[dict]:
+    """A few epochs of free-running training after teacher forcing (``human.rollout_*``)."""
+    from comanip.sim.plant import make_plant
+
+    h = cfg.human
+    plant = make_plant(cfg)
+    opt = torch.optim.Adam(model.parameters(), lr=float(h.rollout_lr))
+    gen = torch.Generator().manual_seed(int(h.fit_seed) + 7)
+    extend = int(round(float(h.rollout_hold) / float(cfg.plant.dt)))
+    history = []
+    quiet = None if progress else True
+    by_length = sorted(train_idx, key=lambda i: len(seqs[i]))
+    size = int(h.rollout_batch)
+    batches = [by_length[k : k + size] for k in range(0, len(by_length), size)]
+    for epoch in tqdm(range(int(h.rollout_epochs)), desc="closed loop", disable=quiet, leave=False):
+        model.train()
+        total = 0.0
+        for b in torch.randperm(len(batches), generator=gen).tolist():
+            idx = batches[b]
+            loss = rollout_loss(model, plant, [seqs[i] for i in idx], [ids[i] for i in idx],
+                                int(h.window), extend, float(h.rollout_force_weight),
+                                float(h.rollout_velocity_weight))  # fmt: skip
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+            opt.step()
+            total += float(loss.detach()) * len(idx)
+        history.append({"epoch": epoch, "rollout_loss": total / len(train_idx)})
+    model.eval()
+    return history
+
+
+# --------------------------------------------------------------------------- fidelity
+def simulate(cfg: DictConfig, checkpoint: Path, gain: str, fitts_id: int, episodes: int,
+             seed: int):  # fmt: skip
+    """Closed loop with the learned person (this ``cfg.human``, from ``checkpoint``) under a
+    fixed gain at one ID, on the same plant and task as ``cfg``."""
+    from comanip.config import FixedAgentConfig, IntentConfig, derive
+
+    human = cfg.human.copy()
+    human.checkpoint = str(checkpoint)
+    sim_cfg = derive(
+        cfg, agent=FixedAgentConfig(gain=gain), id=int(fitts_id), human=human,
+        intent=IntentConfig(kind="none", window=int(cfg.intent.window)),
+    )  # fmt: skip
+    eps = run_episodes(sim_cfg, episodes, seed=seed, progress=False)
+    return eps, measure(sim_cfg, eps)
+
+
+def data_cells(cfg: DictConfig, store: TrialStore) -> dict[tuple[str, int], list[dict]]:
+    per = trial_metrics(store, cfg)
+    cells: dict[tuple[str, int], list[dict]] = {}
+    for t in per:
+        if t["condition"] in FIXED:
+            cells.setdefault((t["condition"], t["id"]), []).append(t)
+    return cells
+
+
+def _mean(rows: list[dict], key: str) -> float:
+    vals = np.array([r[key] for r in rows], dtype=float)
+    vals = vals[~np.isnan(vals)]
+    return float(vals.mean()) if vals.size else float("nan")
+
+
+def compare(sim: dict, data: dict) -> dict:
+    """Side by side per (condition, id): means, relative errors, within-20 % and orderings."""
+    rows = []
+    for (gain, fid), d in sorted(data.items(), key=lambda kv: (kv[0][1], FIXED.index(kv[0][0]))):
+        s = sim[(gain, fid)]
+        row = {"condition": gain, "id": fid, "sim_episodes": len(s), "data_trials": len(d)}
+        for k in (*COMPARED, *ALSO):
+            row[f"{k}_sim"], row[f"{k}_data"] = _mean(s, k), _mean(d, k)
+            if k in COMPARED:
+                rel = (row[f"{k}_sim"] - row[f"{k}_data"]) / row[f"{k}_data"]
+                row[f"{k}_rel_error"] = rel
+                row[f"{k}_within_20pct"] = bool(abs(rel) <= 0.2)
+        rows.append(row)
+    orderings = {}
+    for fid in sorted({r["id"] for r in rows}):
+        by = {r["condition"]: r for r in rows if r["id"] == fid}
+        for k, falls in (("effort", True), ("jerk", False)):
+            orderings[f"{k}_{'falls' if falls else 'rises'}_id{fid}"] = {
+                side: _monotone([by[g][f"{k}_{side}"] for g in FIXED if g in by], falls)
+                for side in ("sim", "data")
+            }
+    return {"cells": rows, "orderings": orderings}
+
+
+def _monotone(values: list[float], falling: bool) -> bool:
+    pairs = list(zip(values, values[1:], strict=False))
+    return bool(all(a > b for a, b in pairs) if falling else all(a < b for a, b in pairs))
+
+
+def fidelity_report(cfg: DictConfig, checkpoint: Path, store: TrialStore, out_dir: Path,
+                    episodes: int = 60, progress: bool = True) -> dict:  # fmt: skip
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cells = data_cells(cfg, store)
+    sims, profiles = {}, {}
+    for gain, fid in tqdm(sorted(cells), desc="fidelity", disable=None if progress else True,
+                          leave=False):  # fmt: skip
+        eps, per = simulate(cfg, checkpoint, gain, fid, episodes, int(cfg.seed))
+        sims[(gain, fid)] = per
+        D = float(cfg.task.D)
+        W = zone_width(D, fid)
+        profiles[(gain, fid)] = [
+            normalized_profile({k: eps.trace(i, k) for k in ("x", "v", "F_h")}, D, W)
+            for i in range(eps.count)
+        ]
+    result = compare(sims, cells)
+    result["diversity"] = diversity(cfg, checkpoint, store, episodes)
+    _fig_profiles(profiles, store, out_dir / "fig_fidelity_profiles.png")
+    _fig_metrics(result["cells"], out_dir / "fig_fidelity_metrics.png")
+    return result
+
+
+def diversity(cfg: DictConfig, checkpoint: Path, store: TrialStore, episodes: int) -> dict:
+    """Spread of F_ave and movement time under identical conditions (nominal gain, ID 6):
+    across simulated episodes (each its own noise draw) and across one subject's trials."""
+    _, per = simulate(cfg, checkpoint, "nom", 6, episodes, int(cfg.seed) + 1)
+    data = data_cells(cfg, store).get(("nom", 6), [])
+    subjects = sorted({t["subject"] for t in data})
+
+    def sd(rows, k):
+        vals = np.array([r[k] for r in rows], dtype=float)
+        vals = vals[~np.isnan(vals)]
+        return float(vals.std(ddof=1)) if vals.size > 1 else float("nan")
+
+    out = {"condition": "nom", "id": 6}
+    for k in ("F_ave", "movement_time"):
+        out[f"{k}_sd_sim"] = sd(per, k)
+        out[f"{k}_sd_data_within_subject"] = float(np.nanmean(
+            [sd([t for t in data if t["subject"] == s], k) for s in subjects]))  # fmt: skip
+    return out
+
+
+def _fig_profiles(profiles, store: TrialStore, path: Path) -> None:
+    """Fig. 4.7a beside Fig. 4.1: force and velocity, learned person vs stored trials."""
+    D = float(store.manifest["D"])
+    data: dict = {}
+    for i, row in enumerate(store.trials):
+        if row["condition"] in FIXED:
+            p = normalized_profile(store.trial(i), D, zone_width(D, row["id"]))
+            data.setdefault((row["condition"], row["id"]), []).append(p)
+    ids = sorted({k[1] for k in profiles})
+    s = np.linspace(0, 1, PROFILE_POINTS)
+    fig, axes = plt.subplots(len(ids), 4, figsize=(16, 3.3 * len(ids)), squeeze=False)
+    for r, fid in enumerate(ids):
+        panels = (("data", "F_h"), ("sim", "F_h"), ("data", "v"), ("sim", "v"))
+        for c, (src, key) in enumerate(panels):
+            ax = axes[r, c]
+            for gain in FIXED:
+                group = (data if src == "data" else profiles).get((gain, fid), [])
+                if not group:
+                    continue
+                arr = np.array([p[key] for p in group])
+                mu, sd = arr.mean(0), arr.std(0)
+                ax.plot(s, mu, color=COLORS[gain], label=f"G_{gain}")
+                ax.fill_between(s, mu - sd, mu + sd, color=COLORS[gain], alpha=0.2)
+            who = "stored trials" if src == "data" else "C-VAE person"
+            ax.set_title(f"ID {fid}: {key} ({who})")
+            ax.set_xlabel("normalized time")
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _fig_metrics(rows: list[dict], path: Path) -> None:
+    keys = (*COMPARED, "v_ave", "jerk", "success")
+    fig, axes = plt.subplots(1, len(keys), figsize=(3.2 * len(keys), 3.4))
+    labels = [f"{r['condition']}\nID{r['id']}" for r in rows]
+    x = np.arange(len(rows))
+    for ax, k in zip(axes, keys, strict=True):
+        ax.bar(x - 0.2, [r[f"{k}_data"] for r in rows], 0.4, label="stored trials", color="0.6")
+        ax.bar(x + 0.2, [r[f"{k}_sim"] for r in rows], 0.4, label="C-VAE person", color="tab:blue")
+        ax.set_xticks(x, labels, fontsize=7)
+        ax.set_title(k)
+        ax.grid(alpha=0.3, axis="y")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+# --------------------------------------------------------------------------- the command
+def run(cfg: DictConfig, run_dir: Path) -> dict:
+    validate(cfg)
+    seed_everything(int(cfg.seed))
+    run_dir = Path(run_dir)
+    if cfg.human.kind != "cvae":
+        cfg = _with_cvae(cfg)
+    store = resolve_store(cfg, say=log.info)
+    cached = cache_path(cfg, store.data_hash)
+    if cached.exists():  # the same data and settings were fitted before: reuse, say so
+        log.info("C-VAE person for this data and settings is in the cache: %s", cached)
+    else:
+        fit_model(cfg, store, cache_to=cached)
+    public = cached_metrics(cached)
+    shutil.copyfile(cached, run_dir / "human.pt")
+    write_json(run_dir / "human_metrics.json", public)
+    print(
+        f"C-VAE person: validation force RMSE {public['val_recon_rmse_N']:.2f} N, "
+        f"KL {public['val_kl']:.3f} ({public['epochs_run']} epochs)"
+    )
+    report = {"human_metrics": {k: v for k, v in public.items() if "history" not in k}}
+    episodes = int(cfg.fidelity.episodes)
+    report["fidelity"] = fidelity_report(cfg, cached, store, run_dir, episodes)
+    held = int(cfg.panel.seed) + int(cfg.fidelity.heldout_offset)
+    held_cfg = OmegaConf.merge(cfg, {"panel": {"seed": held}, "data": {"store": "auto"}})
+    report["heldout_people"] = {"panel_seed": held, **fidelity_report(
+        held_cfg, cached, resolve_store(held_cfg, say=log.info), run_dir / "heldout",
+        episodes)}  # fmt: skip
+    write_json(run_dir / "fidelity.json", report)
+    for name, part in (("training panel", report["fidelity"]),
+                       (f"held-out panel {held}", report["heldout_people"])):  # fmt: skip
+        print(f"fidelity against the {name}:")
+        for r in part["cells"]:
+            print(
+                "  "
+                + f"G_{r['condition']} ID {r['id']}: "
+                + ", ".join(
+                    f"{k} {r[f'{k}_sim']:.3g} vs {r[f'{k}_data']:.3g}"
+                    for k in (*COMPARED, "success")
+                )
+            )
+    return report
+
+
+def _with_cvae(cfg: DictConfig) -> DictConfig:
+    """``python -m comanip.fit_human`` without ``human=cvae``: the C-VAE's defaults."""
+    from comanip.config import CVAEHumanConfig, derive
+
+    return derive(cfg, human=CVAEHumanConfig())

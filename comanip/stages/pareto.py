@@ -1,0 +1,271 @@
+"""Reward scalers and the weight w from a Pareto analysis (thesis sections 2.3, 4.2.2; Fig. 4.6).
+
+Effort and jerk are measured on 40-tick chunks of the fixed-gain trials (the reward's unit):
+effort is scaled min-max, jerk by a quantile transform (its range is too wide for min-max), so
+the chunk-level P and J of the reward land in [0, 1]. Over trials, the scaled (effort, jerk)
+means form a Pareto front; for each w on a grid the trial of lowest total cost
+w P + (1 - w) J in every group (by default a subject at an ID) is a "winner", and w is chosen
+to put the most winners on the front (the thesis found w = 0.65 with 8 of 11 on the front).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from comanip.artifacts.keys import digest, section_key
+from comanip.artifacts.store import DataError, TrialStore, resolve_store
+from comanip.config import CONDITIONS as FIXED
+from comanip.config import validate
+from comanip.sim.metrics import lowpass_alpha
+from comanip.utils import write_json
+
+
+@dataclass
+class Scalers:
+    """Chunk effort min-max and chunk jerk quantile transform (uniform output)."""
+
+    effort_min: float
+    effort_max: float
+    jerk_quantiles: list[float]  # the jerk at evenly spaced probabilities 0 .. 1
+
+    def effort(self, P):
+        span = max(self.effort_max - self.effort_min, 1e-12)
+        return _clip01((P - self.effort_min) / span)
+
+    def jerk(self, J):
+        q = np.asarray(self.jerk_quantiles)
+        levels = np.linspace(0.0, 1.0, q.size)
+        if isinstance(J, torch.Tensor):
+            xp = torch.as_tensor(q, dtype=J.dtype)
+            return _interp_torch(J, xp, torch.as_tensor(levels, dtype=J.dtype))
+        return np.interp(J, q, levels)
+
+    def to_dict(self) -> dict:
+        return {"effort_min": self.effort_min, "effort_max": self.effort_max,
+                "jerk_quantiles": list(self.jerk_quantiles)}  # fmt: skip
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Scalers:
+        quantiles = [float(v) for v in d["jerk_quantiles"]]
+        return cls(float(d["effort_min"]), float(d["effort_max"]), quantiles)
+
+
+def _clip01(x):
+    return x.clamp(0.0, 1.0) if isinstance(x, torch.Tensor) else np.clip(x, 0.0, 1.0)
+
+
+def _interp_torch(x: torch.Tensor, xp: torch.Tensor, fp: torch.Tensor) -> torch.Tensor:
+    """np.interp for tensors (xp increasing; flat outside)."""
+    idx = torch.searchsorted(xp, x.contiguous()).clamp(1, len(xp) - 1)
+    x0, x1 = xp[idx - 1], xp[idx]
+    f0, f1 = fp[idx - 1], fp[idx]
+    t = ((x - x0) / (x1 - x0).clamp_min(1e-30)).clamp(0.0, 1.0)
+    return f0 + t * (f1 - f0)
+
+
+def chunk_measures(v: np.ndarray, F_h: np.ndarray, dt: float, cutoff: float, chunk: int):
+    """Effort and jerk of each ``chunk``-tick piece of a trial (the last piece may be shorter),
+    with the same low-pass and differences as the env's streaming meter."""
+    a = lowpass_alpha(cutoff, dt)
+    vf = np.zeros_like(v, dtype=np.float64)
+    prev = 0.0
+    for k, value in enumerate(v):  # same recursion as the env, starting at rest
+        prev = prev + a * (value - prev)
+        vf[k] = prev
+    d2 = np.diff(np.concatenate(([0.0, 0.0], vf)), 2) / (dt * dt)
+    power = np.abs(F_h * v) * dt
+    jerk_inc = d2 * d2 * dt
+    n = int(np.ceil(len(v) / chunk))
+    P = np.array([power[i * chunk : (i + 1) * chunk].sum() for i in range(n)])
+    J = np.array([jerk_inc[i * chunk : (i + 1) * chunk].sum() for i in range(n)])
+    return P, J
+
+
+def fit_scalers(
+    store: TrialStore, cutoff: float, chunk: int, n_quantiles: int = 101
+) -> tuple[Scalers, dict]:
+    """Scalers fitted on the chunks of the fixed-gain trials, and the chunks per trial."""
+    dt = float(store.manifest["dt"])
+    per_trial: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    for i, t in enumerate(store.trials):
+        if t["condition"] in FIXED:
+            a = store.trial(i)
+            per_trial[i] = chunk_measures(a["v"], a["F_h"], dt, cutoff, chunk)
+    if not per_trial:
+        raise ValueError("pareto: the store has no fixed-gain trials")
+    P = np.concatenate([p for p, _ in per_trial.values()])
+    J = np.concatenate([j for _, j in per_trial.values()])
+    q = np.quantile(J, np.linspace(0, 1, n_quantiles))
+    q = np.maximum.accumulate(q + np.arange(q.size) * 1e-15)  # strictly increasing for interp
+    return Scalers(float(P.min()), float(P.max()), q.tolist()), per_trial
+
+
+def pareto_front(points: np.ndarray) -> np.ndarray:
+    """Indices of the non-dominated points (both coordinates minimized)."""
+    order = np.lexsort((points[:, 1], points[:, 0]))
+    front, best = [], np.inf
+    for i in order:
+        if points[i, 1] < best:
+            front.append(int(i))
+            best = points[i, 1]
+    return np.array(sorted(front), dtype=int)
+
+
+def choose_w(store: TrialStore, scalers: Scalers, per_trial: dict, grid: list[float],
+             group_by: list[str]) -> dict:  # fmt: skip
+    idx = sorted(per_trial)
+    pts = np.array([[float(np.mean(scalers.effort(per_trial[i][0]))),
+                     float(np.mean(scalers.jerk(per_trial[i][1])))] for i in idx])  # fmt: skip
+    front = set(pareto_front(pts).tolist())
+    groups: dict[tuple, list[int]] = {}
+    for k, i in enumerate(idx):
+        groups.setdefault(tuple(store.trials[i][g] for g in group_by), []).append(k)
+    counts = []
+    for w in grid:
+        cost = w * pts[:, 0] + (1 - w) * pts[:, 1]
+        winners = [min(members, key=lambda k: cost[k]) for members in groups.values()]
+        counts.append({"w": float(w), "winners": len(winners),
+                       "on_front": int(sum(k in front for k in winners)),
+                       "winner_trials": [idx[k] for k in winners]})  # fmt: skip
+    best = max(counts, key=lambda c: (c["on_front"], -abs(c["w"] - 0.5)))
+    return {
+        "trials": idx,
+        "points": pts.tolist(),
+        "front": sorted(idx[k] for k in front),
+        "counts": counts,
+        "w": best["w"],
+        "winners_on_front": best["on_front"],
+        "groups": len(groups),
+    }
+
+
+# --------------------------------------------------------------------------- the reward
+@dataclass
+class Reward:
+    """Per-chunk cost w P_s + (1 - w) J_s with P_s, J_s scaled to [0, 1] (the env's reward is
+    its negative). Without scalers (``reward.scalers=none``) P and J are divided by fixed
+    scales instead."""
+
+    w: float
+    scalers: Scalers | None
+    effort_scale: float = 1.0
+    jerk_scale: float = 1.0
+    time_cost: float = 0.0  # per chunk before the episode ends, in the reward only
+
+    def scaled(self, P, J):
+        if self.scalers is None:
+            return P / self.effort_scale, J / self.jerk_scale
+        return self.scalers.effort(P), self.scalers.jerk(J)
+
+    def cost(self, P, J):
+        return self.combine(*self.scaled(P, J))
+
+    def combine(self, Ps, Js):
+        """w P_s + (1 - w) J_s of already scaled effort and jerk (per chunk or their means)."""
+        return self.w * Ps + (1.0 - self.w) * Js
+
+
+def settings(cfg) -> dict:
+    """What the analysis depends on besides the data (its cache key): the pareto section and
+    the env's (the chunk length and the jerk filter among them)."""
+    return {"pareto": section_key(cfg, "pareto"), "env": section_key(cfg, "env")}
+
+
+def cache_path(cfg, data_hash: str) -> Path:
+    key = digest({"data": data_hash, **settings(cfg)})
+    return Path(cfg.paths.cache) / "pareto" / f"pareto-{key}.json"
+
+
+def resolve_analysis(cfg, say=print) -> Path:
+    """The pareto.json ``reward.scalers`` names; ``auto``: the cache, analysing the config's
+    store on first use (and saying so)."""
+    from comanip.artifacts.checkpoints import resolve_artifact
+
+    def fit(cfg, store, path):
+        write_json(path, analyze(cfg, store))
+
+    path = resolve_artifact(cfg, cfg.reward.scalers, cache_path, fit, "Pareto analysis", say)
+    if not path.is_file():
+        raise DataError(f"reward.scalers: no Pareto analysis at {path}")
+    return path
+
+
+@lru_cache(maxsize=16)
+def _read(path: str, mtime: float) -> dict:
+    try:
+        result = json.loads(Path(path).read_text())
+        return {"scalers": Scalers.from_dict(result["scalers"]), "w": float(result["w"])}
+    except (ValueError, KeyError, TypeError) as err:
+        raise DataError(f"reward.scalers: {path} is not a pareto.json ({err})") from None
+
+
+def make_reward(cfg, say=print) -> Reward:
+    """The reward ``cfg.reward`` describes (resolving the Pareto analysis when it needs one)."""
+    r = cfg.reward
+    if r.scalers == "none":
+        return Reward(float(r.w), None, float(r.effort_scale), float(r.jerk_scale),
+                      float(r.time_cost))  # fmt: skip
+    path = resolve_analysis(cfg, say=say)
+    found = _read(str(path), path.stat().st_mtime)
+    w = found["w"] if r.w == "auto" else float(r.w)
+    return Reward(w, found["scalers"], time_cost=float(r.time_cost))
+
+
+# --------------------------------------------------------------------------- the command
+def fig_pareto(result: dict, path) -> None:
+    """Fig. 4.6: scaled effort against scaled jerk per trial, the front, and the winners."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pts = np.array(result["points"])
+    idx = result["trials"]
+    pos = {t: k for k, t in enumerate(idx)}
+    front = np.array([pts[pos[t]] for t in result["front"]])
+    front = front[np.argsort(front[:, 0])]
+    best = next(c for c in result["counts"] if c["w"] == result["w"])
+    win = np.array([pts[pos[t]] for t in best["winner_trials"]])
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    ax.scatter(pts[:, 0], pts[:, 1], s=8, color="0.7", label="trials")
+    ax.plot(front[:, 0], front[:, 1], color="0.4", lw=3, alpha=0.7, label="Pareto front")
+    ax.scatter(win[:, 0], win[:, 1], s=22, color="black",
+               label=f"lowest cost per group, w = {result['w']:.2f}")  # fmt: skip
+    ax.set_xlabel("scaled effort (min-max)")
+    ax.set_ylabel("scaled jerk (quantile)")
+    ax.set_title(f"{result['winners_on_front']} of {result['groups']} winners on the front")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def analyze(cfg, store: TrialStore) -> dict:
+    pc = cfg.pareto
+    scalers, per_trial = fit_scalers(store, float(cfg.env.jerk_cutoff), int(cfg.env.decision_ticks),
+                                     int(pc.n_quantiles))  # fmt: skip
+    grid = np.round(np.arange(0.0, 1.0 + 1e-9, float(pc.w_step)), 6).tolist()
+    result = choose_w(store, scalers, per_trial, grid, list(pc.group_by))
+    result["scalers"] = scalers.to_dict()
+    result["chunk_ticks"] = int(cfg.env.decision_ticks)
+    result["data_hash"] = store.data_hash
+    return result
+
+
+def run(cfg, run_dir):
+    validate(cfg)
+    run_dir = Path(run_dir)
+    store = resolve_store(cfg)
+    result = analyze(cfg, store)
+    write_json(run_dir / "pareto.json", result)
+    fig_pareto(result, run_dir / "fig4_6_pareto.png")
+    print(f"w = {result['w']:.2f}: {result['winners_on_front']} of {result['groups']} group "
+          f"winners on the Pareto front ({len(result['front'])} trials on it)")  # fmt: skip
+    return result

@@ -1,0 +1,311 @@
+"""Train the second layer (ANN + DDQN): ``python -m comanip.train agent=ddqn id=6``.
+
+Read top to bottom: prerequisites resolve themselves (the trial store, the intent estimator,
+the C-VAE person and the Pareto scalers, each cached by the hash of what made it), then
+
+    env       = CoManipEnv(agent.envs episodes at once)      intent + schedule inside, 125 Hz
+    policy    = ObservationNorm >> QValueActor(MLP)          greedy, what gets evaluated
+    explore   = policy >> EGreedyModule                      what the collector runs
+    loss      = DQNLoss(double_dqn=True, delay_value=True)   + HardUpdate of the target
+    collector = Collector(env, explore)                      reset at every batch
+    buffer    = TensorDictReplayBuffer(LazyTensorStorage(agent.memory))
+
+and each collector batch: count finished episodes (epsilon decays and the target syncs per
+episode, as the thesis does), extend the buffer, take ``agent.updates_per_batch`` gradient
+steps, log, evaluate greedily now and then, checkpoint. The collector resets every episode at
+the start of each batch, so a checkpoint between batches holds the whole state (networks,
+optimizer, buffer, counters, RNG) and ``train.resume`` continues a run exactly.
+
+Writes into the run dir: ``checkpoints/`` (periodic ``last.pt`` and ``final.pt``), ``logs/``
+(the logger's), ``train_metrics.json`` (episodes, wall time, final evaluation against
+``agent=ann`` on the same held-out seeds).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDict
+from tensordict.nn import TensorDictSequential
+from torchrl.collectors import Collector
+from torchrl.data import Categorical, LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.modules import EGreedyModule
+from torchrl.objectives import DQNLoss, HardUpdate
+from tqdm.auto import tqdm
+
+from comanip.agents.policies import fit_obs_norm, make_ddqn_policy, policy_manifest
+from comanip.artifacts.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from comanip.config import AnnAgentConfig, ConfigError, derive, validate
+from comanip.episodes.env import make_env
+from comanip.episodes.rollout import measure, run_episodes
+from comanip.loggers import close_logger, log_row, make_logger
+from comanip.sim.metrics import mean_ci
+from comanip.utils import seed_everything, write_json
+
+log = logging.getLogger(__name__)
+BUFFER_KEYS = ("obs", "action", ("next", "obs"), ("next", "reward"), ("next", "done"),
+               ("next", "terminated"))  # fmt: skip
+
+
+@dataclass
+class Counters:
+    episodes: int = 0  # finished training episodes
+    frames: int = 0  # decisions collected
+    batches: int = 0
+    updates: int = 0
+
+
+# --------------------------------------------------------------------------- factories
+def make_parts(cfg: DictConfig, env):
+    """(policy, explore, loss, target updater, optimizer) for ``agent=ddqn``."""
+    a = cfg.agent
+    policy = make_ddqn_policy(cfg)
+    n_actions = len(cfg.env.multipliers)
+    egreedy = EGreedyModule(Categorical(n_actions), eps_init=float(a.eps_init),
+                            eps_end=float(a.eps_end), annealing_num_steps=1)  # fmt: skip
+    explore = TensorDictSequential(policy, egreedy)
+    loss = DQNLoss(policy, action_space=Categorical(n_actions), double_dqn=True,
+                   delay_value=True, loss_function="l2")  # fmt: skip
+    loss.make_value_estimator(gamma=float(a.gamma))
+    # HardUpdate copies when its counter reaches the interval, i.e. every interval + 1 steps;
+    # it is stepped once per finished episode
+    target = HardUpdate(loss, value_network_update_interval=int(a.target_sync_episodes) - 1)
+    optim = torch.optim.Adam(loss.parameters(), lr=float(a.lr))
+    return policy, explore, loss, target, optim
+
+
+def sync_buffers(loss: DQNLoss) -> None:
+    """Copy the online network's buffers (the observation normalizer) into the target network:
+    the loss cloned them at construction and HardUpdate syncs parameters only; a target that
+    kept the unfitted normalizer read raw observations and drove the Q-values to diverge."""
+    online = loss.value_network_params.flatten_keys("/")
+    target = loss.target_value_network_params.flatten_keys("/")
+    for key in ("module/0/loc", "module/0/scale"):
+        target[key].data.copy_(online[key].data)
+
+
+def make_buffer(cfg: DictConfig) -> TensorDictReplayBuffer:
+    storage = LazyTensorStorage(int(cfg.agent.memory))
+    return TensorDictReplayBuffer(storage=storage, batch_size=int(cfg.agent.batch_size))
+
+
+def steps_per_batch(cfg: DictConfig, env) -> int:
+    """Decisions per episode slot in a batch: at least the longest episode, since the
+    collector resets every slot at the start of a batch (a shorter batch would cut episodes
+    before they end, and never count them)."""
+    steps = int(cfg.agent.steps_per_batch) or env.max_steps
+    if steps < env.max_steps:
+        raise ConfigError("agent.steps_per_batch", f"must be 0 or >= {env.max_steps} (the "
+                          f"longest episode in decisions), got {steps}")  # fmt: skip
+    return steps
+
+
+def make_collector(env, explore, cfg: DictConfig) -> Collector:
+    frames = int(cfg.agent.envs) * steps_per_batch(cfg, env)
+    return Collector(env, explore, frames_per_batch=frames, total_frames=-1,
+                     reset_at_each_iter=True, auto_register_policy_transforms=False)  # fmt: skip
+
+
+def epsilon(cfg: DictConfig, episodes: int) -> float:
+    """The thesis' per-episode decay: eps_init decay^episodes, floored at eps_end."""
+    a = cfg.agent
+    return max(float(a.eps_end), float(a.eps_init) * float(a.eps_decay) ** episodes)
+
+
+# --------------------------------------------------------------------------- checkpoints
+def save_training(path: Path, cfg, policy, loss, target, optim, buffer, counters, env) -> Path:
+    """Everything a resumed run needs, as tensors and numbers (loaded with weights_only)."""
+    state = {f"policy/{k}": v for k, v in policy.state_dict().items()}
+    params = loss.target_value_network_params.flatten_keys("/")
+    state.update({f"target/{k}": v.detach().clone() for k, v in params.items()})
+    stored = buffer[: len(buffer)].exclude("index") if len(buffer) else TensorDict()
+    state.update({f"buffer/{k}": v for k, v in stored.flatten_keys("/").items()})
+    state["optimizer"] = optim.state_dict()
+    state["writer"] = buffer._writer.state_dict()
+    state["counters"] = {f.name: getattr(counters, f.name) for f in fields(Counters)}
+    state["target_counter"] = int(target.counter)
+    state["rng/torch"] = torch.get_rng_state()
+    state["rng/env"] = env.rng.get_state()
+    manifest = policy_manifest(cfg) | {"config_yaml": OmegaConf.to_yaml(cfg, resolve=True)}
+    return save_checkpoint(path, "agent", state, manifest)
+
+
+def load_training(path, cfg, policy, loss, target, optim, buffer, counters, env) -> None:
+    state, manifest = load_checkpoint(path, "agent")
+    want = policy_manifest(cfg)["config"]
+    if manifest.get("config") != want:
+        raise CheckpointError(f"train.resume: {path} was made for another agent "
+                              f"({manifest.get('config')} vs {want})")  # fmt: skip
+    if "optimizer" not in state:
+        raise CheckpointError(f"train.resume: {path} holds no training state")
+    policy.load_state_dict({k[7:]: v for k, v in state.items() if k.startswith("policy/")})
+    params = loss.target_value_network_params.flatten_keys("/")
+    for k in params.keys():  # noqa: SIM118 (a TensorDict: keys() is the API)
+        params[k].data.copy_(state[f"target/{k}"])
+    optim.load_state_dict(state["optimizer"])
+    stored = {k[7:]: v for k, v in state.items() if k.startswith("buffer/")}
+    if stored:
+        buffer.extend(TensorDict(stored).unflatten_keys("/").auto_batch_size_(1))
+    buffer._writer.load_state_dict(state["writer"])
+    for k, v in state["counters"].items():
+        setattr(counters, k, int(v))
+    target.counter = int(state["target_counter"])
+    torch.set_rng_state(state["rng/torch"])
+    env.rng.set_state(state["rng/env"])
+
+
+# --------------------------------------------------------------------------- evaluation
+def evaluate_policy(cfg: DictConfig, policy, episodes: int, seed: int) -> list[dict]:
+    policy.eval()
+    with torch.no_grad():
+        eps = run_episodes(cfg, episodes, seed=seed, policy=policy)
+    return measure(cfg, eps)
+
+
+def summary(per: list[dict], confidence: float = 0.95) -> dict:
+    out = {"episodes": len(per)}
+    for k in ("cost", "effort_scaled", "jerk_scaled", "effort", "jerk", "success"):
+        mean, half = mean_ci((e[k] for e in per), confidence)
+        out[k], out[f"{k}_ci95"] = mean, half
+    return out
+
+
+def final_comparison(cfg: DictConfig, policy) -> dict:
+    """The trained agent and ANN-only on the same held-out seeds, with a paired difference."""
+    episodes, seed = (
+        int(cfg.train.final_eval_episodes),
+        int(cfg.seed) + int(cfg.train.eval_seed_offset),
+    )
+    ddqn = evaluate_policy(cfg, policy, episodes, seed)
+    ann_cfg = derive(cfg, agent=AnnAgentConfig())
+    ann = measure(ann_cfg, run_episodes(ann_cfg, episodes, seed=seed))
+    diff = [d["cost"] - a["cost"] for d, a in zip(ddqn, ann, strict=True)]
+    mean, half = mean_ci(diff, 0.95)
+    return {"eval_seed": seed, "ddqn": summary(ddqn), "ann": summary(ann),
+            "cost_difference_ddqn_minus_ann": {"mean": mean, "ci95": half}}  # fmt: skip
+
+
+# --------------------------------------------------------------------------- the loop
+def run(cfg: DictConfig, run_dir: Path) -> dict:
+    validate(cfg)
+    if cfg.agent.kind != "ddqn":
+        raise ConfigError("agent", f"train needs agent=ddqn (the only learning agent), got "
+                          f"'{cfg.agent.kind}'")  # fmt: skip
+    seed_everything(int(cfg.seed))
+    run_dir = Path(run_dir)
+    a, t = cfg.agent, cfg.train
+
+    env = make_env(cfg, batch_size=int(a.envs), seed=int(cfg.seed))  # resolves prerequisites
+    policy, explore, loss, target, optim = make_parts(cfg, env)
+    buffer = make_buffer(cfg)
+    counters = Counters()
+    collector = make_collector(env, explore, cfg)  # resets env (draws from its generator)
+    if t.resume != "none":
+        load_training(t.resume, cfg, policy, loss, target, optim, buffer, counters, env)
+        print(f"comanip: resumed {t.resume} at {counters.episodes} episodes")
+    else:
+        seed_everything(int(cfg.seed))  # the same RNG state whether or not a resume follows
+        env.rng.manual_seed(int(cfg.seed))
+    logger = make_logger(cfg, run_dir, exp_name=f"train_ddqn_id{cfg.id}_seed{cfg.seed}")
+    ckpt_dir = run_dir / "checkpoints"
+    bar = tqdm(total=int(a.episodes), initial=counters.episodes, unit="ep", desc="train ddqn",
+               disable=None if t.progress else True)  # fmt: skip
+    start, env_time, update_time = time.perf_counter(), 0.0, 0.0
+    tick = time.perf_counter()
+    explore[1].eps.fill_(epsilon(cfg, counters.episodes))
+
+    for batch in collector:
+        env_time += time.perf_counter() - tick
+        counters.batches += 1
+        counters.frames += batch.numel()
+        if counters.batches == 1 and t.resume == "none":  # statistics of a random-policy batch
+            fit_obs_norm(policy, batch["obs"])
+            sync_buffers(loss)
+        done = batch["next", "done"].squeeze(-1)
+        finished = batch["next"][done]
+        counters.episodes += len(finished)
+        for _ in range(len(finished)):
+            target.step()
+        explore[1].eps.fill_(epsilon(cfg, counters.episodes))
+        buffer.extend(batch.reshape(-1).select(*BUFFER_KEYS))
+
+        tick = time.perf_counter()
+        losses, qs = [], []
+        if len(buffer) >= max(int(a.warmup_frames), int(a.batch_size)):
+            for _ in range(int(a.updates_per_batch)):
+                sample = buffer.sample()
+                out = loss(sample)
+                optim.zero_grad()
+                out["loss"].backward()
+                torch.nn.utils.clip_grad_norm_(loss.parameters(), float(a.grad_clip))
+                optim.step()
+                counters.updates += 1
+                losses.append(float(out["loss"].detach()))
+            with torch.no_grad():  # Q of the actions taken, on the last sample
+                qs.append(float(policy(sample.select("obs"))["chosen_action_value"].mean()))
+        update_time += time.perf_counter() - tick
+
+        ticks = counters.frames * int(cfg.env.decision_ticks)
+        row = {"episodes": counters.episodes, "epsilon": float(explore[1].eps),
+               "ticks_per_second": ticks / max(env_time, 1e-9),
+               "updates_per_second": counters.updates / max(update_time, 1e-9)}  # fmt: skip
+        if losses:
+            row.update(loss=float(np.mean(losses)), q_value=float(np.mean(qs)))
+        if len(finished):
+            row.update(
+                episode_return=float(finished["episode_return"].mean()),
+                cost=float(finished["episode_cost"].mean()),
+                effort=float(finished["episode_effort_scaled"].mean()),
+                jerk=float(finished["episode_jerk_scaled"].mean()),
+                success=float(finished["success"].float().mean()),
+            )
+        log_row(logger, "train", row, step=counters.episodes)
+        bar.update(counters.episodes - bar.n)
+        bar.set_postfix(ret=f"{row.get('episode_return', float('nan')):.2f}",
+                        eps=f"{row['epsilon']:.2f}")  # fmt: skip
+
+        last = counters.episodes >= int(a.episodes)
+        if t.eval_every and counters.batches % int(t.eval_every) == 0 and not last:
+            seed = int(cfg.seed) + int(t.eval_seed_offset)
+            per = evaluate_policy(cfg, policy, int(t.eval_episodes), seed)
+            log_row(logger, "eval", summary(per), step=counters.episodes)
+            policy.train()
+        if t.checkpoint_every and counters.batches % int(t.checkpoint_every) == 0 and not last:
+            save_training(ckpt_dir / "last.pt", cfg, policy, loss, target, optim, buffer,
+                          counters, env)  # fmt: skip
+        if last:
+            break
+        tick = time.perf_counter()
+    collector.shutdown()
+    bar.close()
+    wall = time.perf_counter() - start
+
+    final = save_training(ckpt_dir / "final.pt", cfg, policy, loss, target, optim, buffer,
+                          counters, env)  # fmt: skip
+    comparison = final_comparison(cfg, policy)
+    log_row(logger, "eval", comparison["ddqn"], step=counters.episodes)
+    close_logger(logger)
+    result = {
+        "episodes": counters.episodes, "frames": counters.frames, "updates": counters.updates,
+        "batches": counters.batches, "wall_time_s": wall, "env_time_s": env_time,
+        "update_time_s": update_time,
+        "ticks_per_second": counters.frames * int(cfg.env.decision_ticks) / max(env_time, 1e-9),
+        "updates_per_second": counters.updates / max(update_time, 1e-9),
+        "checkpoint": str(final), "w": float(env.reward.w), "final_eval": comparison,
+    }  # fmt: skip
+    write_json(run_dir / "train_metrics.json", result)
+    d, n = comparison["ddqn"], comparison["ann"]
+    diff = comparison["cost_difference_ddqn_minus_ann"]
+    print(
+        f"trained {counters.episodes} episodes in {wall:.0f} s ({counters.updates} updates); "
+        f"held-out cost: ddqn {d['cost']:.4f} ± {d['cost_ci95']:.4f}, ann {n['cost']:.4f} ± "
+        f"{n['cost_ci95']:.4f}, paired difference {diff['mean']:+.4f} ± {diff['ci95']:.4f}"
+    )
+    print(f"checkpoint: {final}")
+    return result
