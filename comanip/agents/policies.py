@@ -2,7 +2,8 @@
 
 Fixed-gain and ANN-only controllers have no trainable parameters; they always choose the
 multiplier 1 (the fixed ones also pin G_H in the env, see
-:func:`comanip.episodes.env.fixed_gain`), so they run through the same env, trainer and evaluator as a learned agent.
+:func:`comanip.episodes.env.fixed_gain`), so they run through the same env, trainer and
+evaluator as a learned agent.
 
 The DDQN agent (thesis layer two) is a TorchRL ``QValueActor`` over an MLP, behind an
 ``ObservationNorm`` whose statistics are fitted on the first collected batch and saved with the
