@@ -16,7 +16,8 @@ from pathlib import Path
 import torch
 
 import comanip
-from comanip.artifacts.store import TrialStore, build_store
+from comanip.artifacts.store import TrialStore
+from comanip.stages.collect import build_store
 
 
 def peak_rss_mb() -> float:

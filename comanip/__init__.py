@@ -4,8 +4,12 @@ Public API::
 
     import comanip
     cfg = comanip.compose(["agent=fixed_max", "id=4"])
-    env = comanip.make_env(cfg, batch_size=64)
+    cfg = comanip.prepare(cfg)                 # every ``auto`` artifact -> a cached path
+    env = comanip.make_env(cfg, batch_size=64)  # or make_env(cfg, 64, prepare=True)
     plant = comanip.make_plant(cfg)
+
+Constructors never fit or collect anything: an unresolved ``auto`` is refused with a message
+naming the key. ``prepare`` (which every command calls first) builds what is missing.
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ __version__ = "0.1.0"
 CONF_PATH = "pkg://comanip.conf"
 CONF_DIR = Path(str(files("comanip.conf")))
 
-__all__ = ["CONF_DIR", "CONF_PATH", "compose", "make_env", "make_plant", "__version__"]
+__all__ = ["CONF_DIR", "CONF_PATH", "compose", "make_env", "make_plant", "prepare", "__version__"]
 
 
 def compose(overrides: list[str] | None = None, *, check: bool = True) -> DictConfig:
@@ -44,10 +48,25 @@ def compose(overrides: list[str] | None = None, *, check: bool = True) -> DictCo
     return cfg
 
 
-def make_env(cfg: DictConfig, batch_size: int = 1, **kwargs):
-    """The batched co-manipulation env (a TorchRL ``EnvBase``) for a composed config."""
+def prepare(cfg: DictConfig, say=print) -> DictConfig:
+    """``cfg`` with every ``auto`` artifact it uses resolved to a cached path, building what is
+    missing first (the trial store, reward scalers, intent estimator, learned person, agent)."""
+    return _prepare(cfg, say=say)
+
+
+def _prepare(cfg: DictConfig, say=print) -> DictConfig:
+    from comanip.stages.resolve import prepare as resolve
+
+    return resolve(cfg, say=say)
+
+
+def make_env(cfg: DictConfig, batch_size: int = 1, *, prepare: bool = False, **kwargs):
+    """The batched co-manipulation env (a TorchRL ``EnvBase``) for a composed config; with
+    ``prepare=True`` its ``auto`` artifacts are resolved (built if needed) first."""
     from comanip.episodes.env import make_env as _make_env
 
+    if prepare:
+        cfg = _prepare(cfg)
     return _make_env(cfg, batch_size=batch_size, **kwargs)
 
 

@@ -14,9 +14,9 @@ import hydra
 from omegaconf import DictConfig
 
 from comanip import CONF_PATH
-from comanip.artifacts.store import resolve_store
 from comanip.config import validate
 from comanip.episodes.analysis import analyze_store, summary_markdown
+from comanip.stages.resolve import resolve_store
 from comanip.utils import atomic_write, run_command, seed_everything, write_json
 
 log = logging.getLogger(__name__)

@@ -18,8 +18,9 @@ import hydra
 from omegaconf import DictConfig
 
 from comanip import CONF_PATH
-from comanip.artifacts.store import TrialStore, build_store, export_csv, store_path
+from comanip.artifacts.store import TrialStore, export_csv
 from comanip.config import validate
+from comanip.stages.collect import build_store, store_path
 from comanip.utils import run_command, seed_everything, write_json
 
 log = logging.getLogger(__name__)

@@ -17,6 +17,7 @@ from comanip.agents.policies import controller_name
 from comanip.config import validate
 from comanip.episodes.rollout import evaluate_config, format_table, write_outputs
 from comanip.loggers import close_logger, log_row, make_logger
+from comanip.stages.resolve import prepare
 from comanip.utils import run_command, seed_everything
 
 log = logging.getLogger(__name__)
@@ -27,6 +28,7 @@ def run(cfg: DictConfig, run_dir: Path) -> list[dict]:
     seed_everything(int(cfg.seed))
     if cfg.eval.controllers:  # a grid of cells: controllers x ids x people x fault levels
         return run_comparison(cfg, run_dir)
+    cfg = prepare(cfg, say=log.info)
     rows, per_episode, eps = evaluate_config(cfg)
     write_outputs(run_dir, rows, per_episode, eps if cfg.eval.traces else None)
     logger = make_logger(cfg, run_dir, exp_name=f"evaluate_{controller_name(cfg)}_id{cfg.id}")

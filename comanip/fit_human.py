@@ -4,14 +4,26 @@ The command; the work is in :mod:`comanip.stages.fit_human`."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import hydra
 from omegaconf import DictConfig
 
 from comanip import CONF_PATH
-from comanip.stages.fit_human import run
+from comanip.stages.fit_human import heldout_config, with_cvae
+from comanip.stages.fit_human import run as report
+from comanip.stages.resolve import prepare
 from comanip.utils import run_command
 
 __all__ = ["main", "run"]
+
+
+def run(cfg: DictConfig, run_dir: Path) -> dict:
+    """The C-VAE person of this config (fitted into the cache if it is missing) and its
+    fidelity report against the training panel and the held-out people."""
+    cfg = with_cvae(cfg)
+    held = prepare(heldout_config(cfg), skip=("human", "agent"), store=True)
+    return report(prepare(cfg, skip=("agent",), store=True), run_dir, held)
 
 
 @hydra.main(config_path=CONF_PATH, config_name="config", version_base="1.3")

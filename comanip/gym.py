@@ -29,7 +29,7 @@ class CoManipGymEnv(gymnasium.Env):
     def __init__(self, overrides: list[str] | tuple[str, ...] = DEFAULT, cfg=None):
         super().__init__()
         self.cfg = cfg if cfg is not None else comanip.compose(list(overrides))
-        self._env = comanip.make_env(self.cfg, batch_size=1)
+        self._env = comanip.make_env(self.cfg, batch_size=1, prepare=True)
         n_obs = int(self.cfg.env.obs_ticks) * 4
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(n_obs,), dtype=np.float32)
         self.action_space = spaces.Discrete(len(self.cfg.env.multipliers))

@@ -4,14 +4,24 @@ The command; the work is in :mod:`comanip.stages.train`."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import hydra
 from omegaconf import DictConfig
 
 from comanip import CONF_PATH
-from comanip.stages.train import run
+from comanip.stages.resolve import prepare
+from comanip.stages.train import require_learning_agent
+from comanip.stages.train import run as train
 from comanip.utils import run_command
 
 __all__ = ["main", "run"]
+
+
+def run(cfg: DictConfig, run_dir: Path) -> dict:
+    """Train the configured agent; its prerequisites are resolved (built if needed) first."""
+    require_learning_agent(cfg)
+    return train(prepare(cfg, skip=("agent",)), run_dir)
 
 
 @hydra.main(config_path=CONF_PATH, config_name="config", version_base="1.3")

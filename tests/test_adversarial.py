@@ -20,7 +20,7 @@ from comanip.robot.loop import URRobot, clamp_speed
 from comanip.robot.loop import run as deploy
 from comanip.robot.runtime import Controller, ExportError
 
-CFG = comanip.compose(["agent=fixed_nom", "human=parametric"])
+CFG = comanip.prepare(comanip.compose(["agent=fixed_nom", "human=parametric"]))
 V_LIMIT = float(CFG.safety.v_limit)
 F_RANGE = float(CFG.safety.force_range)
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import torch
 
 import comanip
-from comanip.agents.policies import training_key
 from comanip.artifacts.checkpoints import save_checkpoint
 from comanip.humans.cvae import CVAE, fit_settings
+from comanip.stages.resolve import training_key
 
 
 def person(path, seed: int):

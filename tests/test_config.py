@@ -48,7 +48,7 @@ def test_every_option_composes_and_instantiates(
         cfg = compose_cfg([f"{group}={option}", *extra, f"human.checkpoint={human_checkpoint}"])
     obj = validate(cfg)
     assert isinstance(obj, Config)
-    env = make_env(cfg, batch_size=2)
+    env = make_env(comanip.prepare(cfg), batch_size=2)
     td = env.reset()
     assert td["obs"].shape == (2, cfg.env.obs_ticks * 4)
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -106,7 +108,7 @@ def test_cvae_person_plugs_into_the_env(tmp_path):
         extra = [] if agent != "ann" else ["intent=none"]
         c = comanip.compose(["human=cvae", f"human.checkpoint={tmp_path / 'h.pt'}",
                              f"agent={agent}", *extra])  # fmt: skip
-        env = comanip.make_env(c, batch_size=3, record=True)
+        env = comanip.make_env(c, batch_size=3, record=True, prepare=True)
         td = env.reset()
         for _ in range(5):
             td = env.step(td.set("action", torch.full((3,), 2)))["next"]
@@ -151,9 +153,7 @@ def test_fit_human_command_on_a_small_store(tmp_path):
         assert (tmp_path / fig).stat().st_size > 10_000
     assert report["human_metrics"]["epochs_run"] == 2
     # the fit cached its metrics beside its checkpoint; a cache without them still reports
-    from comanip.humans.cvae import resolve_human_checkpoint
-
-    cached = resolve_human_checkpoint(cfg)
+    cached = Path(comanip.prepare(cfg).human.checkpoint)
     assert json.loads(cached.with_suffix(".json").read_text())["epochs_run"] == 2
     cached.with_suffix(".json").unlink()
     (tmp_path / "again").mkdir()
@@ -188,6 +188,6 @@ def test_default_person_is_faithful_diverse_and_parks(panel, default_fidelity):
     for k in ("F_ave", "movement_time"):  # non-zero, and of the order of one subject's spread
         assert 1 / 3 <= d[f"{k}_sd_sim"] / d[f"{k}_sd_data_within_subject"] <= 3
     for fid in (4, 6):
-        cfg = comanip.compose(["agent=ann", "human=cvae", f"id={fid}"])
+        cfg = comanip.prepare(comanip.compose(["agent=ann", "human=cvae", f"id={fid}"]))
         per = measure(cfg, run_episodes(cfg, 60, seed=3))
         assert np.mean([e["success"] for e in per]) >= 0.9

@@ -18,10 +18,9 @@ from comanip.artifacts.store import (
     DataError,
     TrialStore,
     export_csv,
-    protocol,
-    store_path,
 )
 from comanip.collect import run as collect
+from comanip.stages.collect import protocol, store_path
 
 GOLDEN = Path(__file__).parent / "golden" / "import"
 

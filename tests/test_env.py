@@ -19,7 +19,7 @@ def act(td, n):
 
 @pytest.fixture(scope="module")
 def cfg():
-    return comanip.compose(["agent=fixed_nom", "id=4"])
+    return comanip.prepare(comanip.compose(["agent=fixed_nom", "id=4"]))
 
 
 def test_check_env_specs(cfg):

@@ -79,7 +79,7 @@ def test_multirun_over_agents_and_ids(tmp_path):
 
 
 def test_subjects_are_spread_over_the_panel():
-    cfg = comanip.compose(["eval.episodes=12"])
+    cfg = comanip.prepare(comanip.compose(["eval.episodes=12"]))
     eps = run_episodes(cfg, 12, seed=0, batch=5)  # three batches
     assert sorted(eps.info["subject"].tolist()) == sorted(list(range(6)) * 2)
 

@@ -17,9 +17,9 @@ def cell_means(panel_seed: int, seed: int) -> dict[tuple[str, int], dict[str, fl
     out = {}
     for fitts_id in (4, 6):
         for gain in GAINS:
-            cfg = comanip.compose(
+            cfg = comanip.prepare(comanip.compose(
                 [f"agent=fixed_{gain}", f"id={fitts_id}", f"panel.seed={panel_seed}"]
-            )
+            ))
             per = measure(cfg, run_episodes(cfg, EPISODES, seed=seed))
             out[(gain, fitts_id)] = {k: float(np.nanmean([e[k] for e in per])) for k in per[0]}
     return out

@@ -146,7 +146,9 @@ def test_checkpoint_of_another_window_is_refused(small_store, tmp_path):
 def test_agent_ann_runs_through_the_evaluator(small_store, tmp_path):
     cfg = small_cfg(small_store)
     fit_and_report(cfg, small_store, out_dir=tmp_path, progress=False)
-    ann = comanip.compose(["agent=ann", f"intent.checkpoint={tmp_path / 'intent.pt'}", "id=4"])
+    ann = comanip.prepare(comanip.compose(
+        ["agent=ann", f"intent.checkpoint={tmp_path / 'intent.pt'}", "id=4"]
+    ))
     assert ann.intent.kind == "ann"
     eps = run_episodes(ann, 6, seed=0)
     G = np.concatenate([eps.trace(i, "G_H") for i in range(eps.count)])
@@ -168,12 +170,14 @@ def test_heldout_accuracy_by_trials(default_store, tmp_path):
     assert report["accuracy"] >= 0.93
     assert report["f1_macro"] >= 0.92
     assert report["lead"]["median_s"] > 0  # P(decelerate) > 0.5 before the velocity peak
-    ann = comanip.compose(["agent=ann", f"intent.checkpoint={tmp_path / 'intent.pt'}"])
-    nominal = comanip.compose(["agent=fixed_nom"])
+    ann = comanip.prepare(comanip.compose(["agent=ann",
+                                           f"intent.checkpoint={tmp_path / 'intent.pt'}"]))
+    nominal = comanip.prepare(comanip.compose(["agent=fixed_nom"]))
     for fitts_id in (4, 6):
-        a = measure(ann, run_episodes(comanip.compose([*_ov(ann), f"id={fitts_id}"]), 60, seed=1))
-        n = measure(nominal, run_episodes(comanip.compose(["agent=fixed_nom", f"id={fitts_id}"]),
-                                          60, seed=1))  # fmt: skip
+        a_cfg = comanip.prepare(comanip.compose([*_ov(ann), f"id={fitts_id}"]))
+        n_cfg = comanip.prepare(comanip.compose(["agent=fixed_nom", f"id={fitts_id}"]))
+        a = measure(ann, run_episodes(a_cfg, 60, seed=1))
+        n = measure(nominal, run_episodes(n_cfg, 60, seed=1))
         assert np.mean([e["gain_shape"] for e in a]) >= 0.8  # Fig. 2.2 on most episodes
         assert np.mean([e["effort"] for e in a]) < np.mean([e["effort"] for e in n])
         assert np.mean([e["success"] for e in a]) >= 0.9

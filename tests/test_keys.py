@@ -8,7 +8,7 @@ import pytest
 from omegaconf import OmegaConf
 
 import comanip
-from comanip import keys
+from comanip.artifacts import keys
 from comanip.config import NOT_IN_KEY, SCHEMAS, USE_ONLY, derive
 
 SECTIONS = [(group, name) for group, options in SCHEMAS.items() for name in options]
@@ -54,7 +54,9 @@ def test_a_new_field_changes_the_key_unless_marked(group, name, monkeypatch):
 
 
 def test_the_artifact_keys_follow_their_sections(intent_checkpoint):
-    from comanip import cvae, intent, pareto
+    from comanip.humans import cvae
+    from comanip.intent import estimator as intent
+    from comanip.stages import pareto
 
     base = comanip.compose(["human=cvae"])
 

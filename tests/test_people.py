@@ -31,7 +31,7 @@ def test_min_jerk_profile():
 
 def _force_at_start(gain: str) -> torch.Tensor:
     """Mean F_h over the first half second with every subject, at a fixed gain."""
-    cfg = comanip.compose([f"agent=fixed_{gain}", "id=4"])
+    cfg = comanip.prepare(comanip.compose([f"agent=fixed_{gain}", "id=4"]))
     env = comanip.make_env(cfg, batch_size=6, seed=0)
     from tensordict import TensorDict
 
@@ -49,7 +49,7 @@ def test_person_pushes_less_when_the_robot_helps_more():
 
 
 def test_force_limit_is_respected():
-    cfg = comanip.compose(["agent=fixed_min", "panel.force_limit=[30,30]"])
+    cfg = comanip.prepare(comanip.compose(["agent=fixed_min", "panel.force_limit=[30,30]"]))
     env = comanip.make_env(cfg, batch_size=6, record=True)
     td = env.reset()
     for _ in range(20):

@@ -31,11 +31,12 @@ def agent_checkpoint(tmp_path_factory):
 
 def _configs(intent_checkpoint, agent_checkpoint):
     base = ["human=parametric", "id=4", f"intent.checkpoint={intent_checkpoint}"]
-    return {
+    cfgs = {
         "ann": comanip.compose(["agent=ann", *base]),
         "ddqn": comanip.compose(["agent=ddqn", *base, f"agent.checkpoint={agent_checkpoint}"]),
         "fixed_max": comanip.compose(["agent=fixed_max", *base]),
     }
+    return {name: comanip.prepare(cfg) for name, cfg in cfgs.items()}
 
 
 @pytest.mark.parametrize("agent", ["ann", "ddqn", "fixed_max"])

@@ -75,16 +75,16 @@ def test_sensor_fault_holds_then_ramps_to_nominal_and_is_counted():
 
 
 def test_fixed_gain_episodes_need_no_intervention_and_shield_off_is_a_noop():
-    cfg = comanip.compose(["agent=fixed_max", "id=4"])
+    cfg = comanip.prepare(comanip.compose(["agent=fixed_max", "id=4"]))
     per = measure(cfg, run_episodes(cfg, 6, seed=0))
     assert all(e["shield_clips"] == 0 and e["shield_faults"] == 0 for e in per)
-    off = comanip.compose(["agent=fixed_max", "id=4", "safety=off"])
+    off = comanip.prepare(comanip.compose(["agent=fixed_max", "id=4", "safety=off"]))
     per_off = measure(off, run_episodes(off, 6, seed=0))
     assert [e["effort"] for e in per] == [e["effort"] for e in per_off]
 
 
 def test_a_tight_velocity_limit_stops_the_robot_in_the_env():
-    cfg = comanip.compose(["agent=fixed_max", "id=4", "safety.v_limit=0.1"])
+    cfg = comanip.prepare(comanip.compose(["agent=fixed_max", "id=4", "safety.v_limit=0.1"]))
     eps = run_episodes(cfg, 4, seed=0)
     per = measure(cfg, eps)
     assert all(e["shield_stops"] == 1 for e in per)
@@ -100,8 +100,9 @@ def test_adaptive_controllers_still_park_under_moderate_faults(agent):
     """The trained estimator (and, for ddqn, the agent trained at ID 4 against the learned
     person, as experiment=robustness does) from the cache, trained on demand; the moderate
     fault preset on held-out people at ID 4: >= 90 % parked."""
-    from comanip.agents.policies import make_policy, resolve_agent_checkpoint
+    from comanip.agents.policies import make_policy
     from comanip.evaluation.comparison import artifacts, cell_config, training_config
+    from comanip.stages.resolve import resolve_agent_checkpoint
 
     cfg = comanip.compose(["agent=ddqn", "faults=moderate", f"eval.controllers=[{agent}]",
                            "eval.humans=[heldout]"])  # fmt: skip

@@ -11,7 +11,8 @@ import comanip
 from comanip.agents.policies import make_policy
 from comanip.artifacts.checkpoints import CheckpointError, load_checkpoint
 from comanip.config import ConfigError
-from comanip.stages.train import epsilon, run
+from comanip.stages.train import epsilon
+from comanip.train import run
 
 TINY = [
     "agent=ddqn", "human=parametric", "id=4", "agent.envs=4", "agent.batch_size=32",

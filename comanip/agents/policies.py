@@ -14,7 +14,6 @@ agent's decisions); they are frozen and read no agent weights.
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
 import torch
@@ -25,9 +24,8 @@ from torchrl.data import Categorical
 from torchrl.envs.transforms import ObservationNorm
 from torchrl.modules import MLP, QValueActor
 
-from comanip.artifacts.checkpoints import CheckpointError, check_matches, load_checkpoint
-from comanip.artifacts.keys import USE, digest, section_key
-from comanip.episodes.env import obs_size
+from comanip.artifacts.checkpoints import CheckpointError, check_matches, load_checkpoint, resolved
+from comanip.sim.observation import obs_size
 
 
 class ConstantPolicy(TensorDictModuleBase):
@@ -64,7 +62,7 @@ def make_policy(cfg: DictConfig) -> TensorDictModuleBase:
                 "(a run's checkpoints/final.pt from python -m comanip.train agent=ddqn), or "
                 "agent.checkpoint=auto to train one into the cache"
             )
-        return load_ddqn_policy(resolve_agent_checkpoint(cfg), cfg)
+        return load_ddqn_policy(resolved(cfg.agent.checkpoint, "agent.checkpoint"), cfg)
     raise ValueError(f"agent.kind: unknown agent '{cfg.agent.kind}'")
 
 
@@ -114,46 +112,3 @@ def load_ddqn_policy(path: str | Path, cfg: DictConfig) -> TensorDictSequential:
 
 
 # --------------------------------------------------------------------------- the cache
-def _file_hash(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
-
-
-def training_key(cfg: DictConfig) -> str:
-    """What a trained agent depends on: the key fields of every section that shapes its
-    training (comanip.artifacts.keys), the seed and the task, the reward's actual scalers and
-    weight, and the exact person and estimator it was trained with (their files' hashes)."""
-    from comanip.humans.cvae import resolve_human_checkpoint
-    from comanip.intent.estimator import resolve_intent_checkpoint
-    from comanip.stages.pareto import make_reward
-
-    sections = ("agent", "plant", "task", "schedule", "env", "safety", "faults", "human")
-    parts = {k: section_key(cfg, k, USE) for k in sections}
-    parts["id"], parts["seed"] = int(cfg.id), int(cfg.seed)
-    reward = make_reward(cfg)  # the content of the scalers, wherever they were read from
-    parts["reward"] = section_key(cfg, "reward", USE) | {
-        "w": reward.w,
-        "scalers": reward.scalers.to_dict() if reward.scalers else None,
-    }
-    if cfg.human.kind == "cvae":  # the fitted model itself
-        parts["human_checkpoint"] = _file_hash(resolve_human_checkpoint(cfg))
-    else:  # the synthetic people
-        parts["panel"] = section_key(cfg, "panel", USE)
-    if cfg.intent.kind != "none":
-        parts["intent"] = _file_hash(resolve_intent_checkpoint(cfg))
-    return digest(parts)
-
-
-def resolve_agent_checkpoint(cfg: DictConfig, say=print) -> Path:
-    """``agent.checkpoint``: a path, or ``auto``: the cache, training the agent first (with
-    ``python -m comanip.train``'s loop, saying so) when this exact setup has none yet."""
-    if cfg.agent.checkpoint != "auto":
-        return Path(cfg.agent.checkpoint)
-    run_dir = Path(cfg.paths.cache) / "agents" / f"ddqn-{training_key(cfg)}"
-    final = run_dir / "checkpoints" / "final.pt"
-    if not final.exists():
-        from comanip.stages.train import run
-
-        say(f"comanip: no trained DDQN agent for this setup yet (seed {cfg.seed}, id {cfg.id});"
-            f" training it into {run_dir}")  # fmt: skip
-        run(cfg, run_dir)
-    return final

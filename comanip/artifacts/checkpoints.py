@@ -23,7 +23,7 @@ from typing import Any
 import torch
 
 from comanip.errors import UserError
-from comanip.utils import atomic_write, check_writable, clean_json
+from comanip.utils import atomic_write, clean_json
 
 FORMAT = "comanip-ckpt/1"
 
@@ -141,17 +141,13 @@ def check_matches(kind: str, manifest: dict, expected: dict[str, Any]) -> None:
         raise CheckpointError(f"{kind} checkpoint was made for another model: " + "; ".join(diffs))
 
 
-def resolve_artifact(cfg, checkpoint: str, cache_path, fit, what: str, say=print) -> Path:
-    """The checkpoint a config names; ``auto`` means the cache, keyed by the data hash of the
-    config's trial store, fitting it there first (and saying so) when it is missing."""
-    if checkpoint != "auto":
-        return Path(checkpoint)
-    from comanip.artifacts.store import resolve_store
-
-    store = resolve_store(cfg, say=say)
-    path = cache_path(cfg, store.data_hash)
-    if not path.exists():
-        check_writable(path.parent)
-        say(f"comanip: no {what} for this data yet; fitting it into {path}")
-        fit(cfg, store, path)
-    return path
+def resolved(value: str, key: str) -> Path:
+    """The path a config names for an artifact; ``auto`` must have been resolved at the top (by
+    the command, or :func:`comanip.prepare`): constructors never fit or collect."""
+    if str(value) == "auto":
+        raise CheckpointError(
+            f"{key}=auto is not resolved: commands resolve it themselves; in Python call "
+            f"cfg = comanip.prepare(cfg) (or comanip.make_env(cfg, prepare=True)) first, or "
+            f"give {key}=PATH"
+        )
+    return Path(value)

@@ -31,23 +31,18 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from comanip.artifacts.scalers import make_reward
 from comanip.humans.parametric import make_human
 from comanip.intent.estimator import make_intent
 from comanip.sim.faults import make_faults
 from comanip.sim.metrics import JerkMeter
+from comanip.sim.observation import OBS_CHANNELS, obs_size
 from comanip.sim.plant import make_plant
 from comanip.sim.safety import make_shield
 from comanip.sim.schedule import make_schedule
 from comanip.sim.task import Task, zone_width
-from comanip.stages.pareto import make_reward
 
 TRACE_KEYS = ("x", "v", "F_h", "F_r", "G_H", "K_HII", "d2t")
-OBS_CHANNELS = ("v", "F_h", "G_H", "K_HII")
-
-
-def obs_size(cfg: DictConfig) -> int:
-    """Length of the agent's observation: ``env.obs_ticks`` ticks of the four channels."""
-    return int(cfg.env.obs_ticks) * len(OBS_CHANNELS)
 
 
 def fixed_gain(cfg: DictConfig) -> float:

@@ -21,9 +21,10 @@ from tensordict import TensorDict
 from tqdm.auto import tqdm
 
 from comanip.agents.policies import controller_name, make_policy
+from comanip.artifacts.scalers import make_reward
 from comanip.episodes.env import TRACE_KEYS, make_env
 from comanip.sim.metrics import METRICS, SCALED, episode_metrics, gain_shape, summarize
-from comanip.stages.pareto import chunk_measures, make_reward
+from comanip.sim.reward import chunk_measures
 from comanip.utils import atomic_write, write_json
 
 ROW_KEYS = ("controller", "human", "id", "episodes")

@@ -38,6 +38,7 @@ from comanip.episodes.analysis import PROFILE_POINTS, normalized_profile  # noqa
 from comanip.episodes.rollout import csv_text, measure, run_episodes  # noqa: E402
 from comanip.sim.metrics import METRICS, SCALED  # noqa: E402
 from comanip.sim.task import zone_width  # noqa: E402
+from comanip.stages.resolve import prepare, resolve_agent_checkpoint
 from comanip.utils import atomic_write, write_json  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -50,20 +51,18 @@ SUMMARY = ("success", "effort", "jerk", "F_ave", "v_ave", "movement_time", "over
 
 # --------------------------------------------------------------------------- cells
 def artifacts(cfg: DictConfig, say=print) -> dict[str, str]:
-    """Explicit paths of what every cell shares, resolved (built if needed) once."""
-    from comanip.humans.cvae import resolve_human_checkpoint
-    from comanip.intent.estimator import resolve_intent_checkpoint
-    from comanip.stages.pareto import resolve_analysis
-
-    base = derive(cfg, human=_cvae_human(cfg), intent=_ann_intent(cfg))
-    out = {"pareto": str(resolve_analysis(base, say=say))}
-    if "ann" in cfg.eval.controllers or "ddqn" in cfg.eval.controllers:
-        out["intent"] = str(resolve_intent_checkpoint(base, say=say))
+    """Explicit paths of what every cell shares, resolved (built if needed) once. Every cell
+    runs the intent estimator (a fixed gain simply ignores it)."""
     trains = "ddqn" in cfg.eval.controllers and (
         cfg.agent.kind != "ddqn" or cfg.agent.checkpoint in ("auto", "none")
     )  # the learned agent is trained against the learned person
-    if "cvae" in cfg.eval.humans or trains:
-        out["human"] = str(resolve_human_checkpoint(base, say=say))
+    person = "cvae" in cfg.eval.humans or trains
+    base = derive(cfg, human=_cvae_human(cfg), intent=_ann_intent(cfg),
+                  agent=AnnAgentConfig())  # fmt: skip
+    ready = prepare(base, skip=("agent",) if person else ("agent", "human"), say=say)
+    out = {"pareto": str(ready.reward.scalers), "intent": str(ready.intent.checkpoint)}
+    if person:
+        out["human"] = str(ready.human.checkpoint)
     return out
 
 
@@ -149,7 +148,7 @@ def grid(cfg: DictConfig) -> list[tuple]:
 
 def run_grid(cfg: DictConfig, run_dir: Path, say=print) -> dict:
     """Evaluate every cell; returns {rows, episodes, profiles} and writes the outputs."""
-    from comanip.agents.policies import make_policy, resolve_agent_checkpoint
+    from comanip.agents.policies import make_policy
 
     run_dir = Path(run_dir)
     arts = artifacts(cfg, say=say)

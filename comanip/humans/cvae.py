@@ -26,7 +26,7 @@ from comanip.artifacts.checkpoints import (
     CheckpointError,
     check_matches,
     load_checkpoint,
-    resolve_artifact,
+    resolved,
 )
 from comanip.artifacts.keys import digest, section_key
 
@@ -281,19 +281,9 @@ def _plain(value):
     return OmegaConf.to_container(value) if OmegaConf.is_config(value) else value
 
 
-def resolve_human_checkpoint(cfg: DictConfig, say=print) -> Path:
-    """The checkpoint ``human.checkpoint`` names; ``auto`` fits one on the store if needed."""
-
-    def fit(cfg, store, path):
-        from comanip.stages.fit_human import fit_model
-
-        fit_model(cfg, store, cache_to=path)
-
-    return resolve_artifact(cfg, cfg.human.checkpoint, cache_path, fit, "C-VAE person", say)
-
-
-def make_cvae_human(cfg: DictConfig, say=print) -> CVAEHuman:
-    model, _ = load_cvae(resolve_human_checkpoint(cfg, say=say), cfg)
+def make_cvae_human(cfg: DictConfig) -> CVAEHuman:
+    """The learned person; ``human.checkpoint`` must be a path (resolved at the top)."""
+    model, _ = load_cvae(resolved(cfg.human.checkpoint, "human.checkpoint"), cfg)
     h = cfg.human
     return CVAEHuman(model, float(cfg.task.D), float(h.xi_0), float(h.xi_lambda),
                      float(h.force_limit))  # fmt: skip

@@ -24,7 +24,7 @@ from comanip.artifacts.checkpoints import (
     CheckpointError,
     check_matches,
     load_checkpoint,
-    resolve_artifact,
+    resolved,
 )
 from comanip.artifacts.keys import digest, section_key
 
@@ -163,21 +163,11 @@ def load_intent_net(path: str | Path, cfg: DictConfig | None = None) -> tuple[In
     return net.eval(), manifest
 
 
-def resolve_intent_checkpoint(cfg: DictConfig, say=print) -> Path:
-    """The checkpoint ``intent.checkpoint`` names; ``auto`` fits one on the store if needed."""
-
-    def fit(cfg, store, path):
-        from comanip.stages.fit_intent import fit_and_report
-
-        fit_and_report(cfg, store, out_dir=None, cache_to=path)
-
-    return resolve_artifact(cfg, cfg.intent.checkpoint, cache_path, fit, "intent estimator", say)
-
-
-def make_intent(cfg: DictConfig, say=print) -> TensorDictModuleBase:
+def make_intent(cfg: DictConfig) -> TensorDictModuleBase:
+    """The configured estimator; ``intent.checkpoint`` must be a path (resolved at the top)."""
     if cfg.intent.kind == "none":
         return NoIntent()
     if cfg.intent.kind == "ann":
-        net, _ = load_intent_net(resolve_intent_checkpoint(cfg, say=say), cfg)
+        net, _ = load_intent_net(resolved(cfg.intent.checkpoint, "intent.checkpoint"), cfg)
         return IntentEstimator(net)
     raise ValueError(f"intent.kind: unknown intent estimator '{cfg.intent.kind}'")

@@ -22,6 +22,10 @@ def _linear_layers(module: torch.nn.Module, prefix: str) -> tuple[dict, int]:
 def build_spec(cfg: DictConfig, intent: str | Path | None = None,
                agent: str | Path | None = None) -> tuple[dict, dict[str, np.ndarray]]:  # fmt: skip
     from comanip.episodes.env import fixed_gain
+    from comanip.stages.resolve import prepare
+
+    cfg = prepare(cfg, skip=tuple(k for k, given in (("intent", intent), ("agent", agent))
+                                  if given is not None))  # fmt: skip
     from comanip.sim.plant import make_plant
     from comanip.sim.safety import make_shield
     from comanip.sim.schedule import make_schedule
@@ -40,18 +44,18 @@ def build_spec(cfg: DictConfig, intent: str | Path | None = None,
     }  # fmt: skip
     arrays: dict[str, np.ndarray] = {}
     if spec["intent"]:
-        from comanip.intent.estimator import load_intent_net, resolve_intent_checkpoint
+        from comanip.intent.estimator import load_intent_net
 
-        path = intent or resolve_intent_checkpoint(cfg)
+        path = intent or cfg.intent.checkpoint
         net, _ = load_intent_net(path, cfg)
         layers, spec["intent_layers"] = _linear_layers(net.mlp, "intent")
         arrays.update(layers)
         arrays["intent/mean"] = net.mean.double().numpy()
         arrays["intent/std"] = net.std.double().numpy()
     if spec["agent"] == "ddqn":
-        from comanip.agents.policies import load_ddqn_policy, resolve_agent_checkpoint
+        from comanip.agents.policies import load_ddqn_policy
 
-        path = agent or resolve_agent_checkpoint(cfg)
+        path = agent or cfg.agent.checkpoint
         policy = load_ddqn_policy(path, cfg)
         layers, spec["q_layers"] = _linear_layers(policy[1], "q")
         arrays.update(layers)

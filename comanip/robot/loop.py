@@ -38,6 +38,7 @@ from omegaconf import DictConfig
 from comanip.config import ConfigError, validate
 from comanip.robot.export import reference_spec
 from comanip.robot.runtime import Controller
+from comanip.stages.resolve import prepare
 from comanip.utils import seed_everything, write_json
 
 log = logging.getLogger(__name__)
@@ -390,6 +391,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     from comanip.artifacts.store import write_store
 
     validate(cfg)
+    cfg = prepare(cfg)
     seed_everything(int(cfg.seed))
     run_dir = Path(run_dir)
     d = cfg.deploy

@@ -27,12 +27,12 @@ from omegaconf import DictConfig, OmegaConf  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
 from comanip.artifacts.checkpoints import load_checkpoint, save_checkpoint  # noqa: E402
-from comanip.artifacts.store import TrialStore, resolve_store  # noqa: E402
+from comanip.artifacts.store import TrialStore  # noqa: E402
 from comanip.config import CONDITIONS as FIXED  # noqa: E402
 from comanip.config import validate  # noqa: E402
 from comanip.episodes.analysis import COLORS, PROFILE_POINTS, normalized_profile, trial_metrics  # noqa: E402
 from comanip.episodes.rollout import measure, run_episodes  # noqa: E402
-from comanip.humans.cvae import CHANNELS, build, cache_path, fit_settings, kl_divergence, step  # noqa: E402
+from comanip.humans.cvae import CHANNELS, build, fit_settings, kl_divergence, step  # noqa: E402
 from comanip.sim.task import zone_width  # noqa: E402
 from comanip.utils import seed_everything, write_json  # noqa: E402
 
@@ -436,18 +436,14 @@ def _fig_metrics(rows: list[dict], path: Path) -> None:
 
 
 # --------------------------------------------------------------------------- the command
-def run(cfg: DictConfig, run_dir: Path) -> dict:
+def run(cfg: DictConfig, run_dir: Path, held_cfg: DictConfig) -> dict:
+    """The report on the prepared config's person (``human.checkpoint`` a path) against its
+    store and against the held-out people's (``held_cfg``, prepared too)."""
     validate(cfg)
     seed_everything(int(cfg.seed))
     run_dir = Path(run_dir)
-    if cfg.human.kind != "cvae":
-        cfg = _with_cvae(cfg)
-    store = resolve_store(cfg, say=log.info)
-    cached = cache_path(cfg, store.data_hash)
-    if cached.exists():  # the same data and settings were fitted before: reuse, say so
-        log.info("C-VAE person for this data and settings is in the cache: %s", cached)
-    else:
-        fit_model(cfg, store, cache_to=cached)
+    store = TrialStore.load(cfg.data.store)
+    cached = Path(cfg.human.checkpoint)
     public = cached_metrics(cached)
     shutil.copyfile(cached, run_dir / "human.pt")
     write_json(run_dir / "human_metrics.json", public)
@@ -458,10 +454,9 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     report = {"human_metrics": {k: v for k, v in public.items() if "history" not in k}}
     episodes = int(cfg.fidelity.episodes)
     report["fidelity"] = fidelity_report(cfg, cached, store, run_dir, episodes)
-    held = int(cfg.panel.seed) + int(cfg.fidelity.heldout_offset)
-    held_cfg = OmegaConf.merge(cfg, {"panel": {"seed": held}, "data": {"store": "auto"}})
+    held = int(held_cfg.panel.seed)
     report["heldout_people"] = {"panel_seed": held, **fidelity_report(
-        held_cfg, cached, resolve_store(held_cfg, say=log.info), run_dir / "heldout",
+        held_cfg, cached, TrialStore.load(held_cfg.data.store), run_dir / "heldout",
         episodes)}  # fmt: skip
     write_json(run_dir / "fidelity.json", report)
     for name, part in (("training panel", report["fidelity"]),
@@ -479,7 +474,13 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     return report
 
 
-def _with_cvae(cfg: DictConfig) -> DictConfig:
+def heldout_config(cfg: DictConfig) -> DictConfig:
+    """The same setup with the held-out people (``panel.seed + fidelity.heldout_offset``)."""
+    held = int(cfg.panel.seed) + int(cfg.fidelity.heldout_offset)
+    return OmegaConf.merge(cfg, {"panel": {"seed": held}, "data": {"store": "auto"}})
+
+
+def with_cvae(cfg: DictConfig) -> DictConfig:
     """``python -m comanip.fit_human`` without ``human=cvae``: the C-VAE's defaults."""
     from comanip.config import CVAEHumanConfig, derive
 

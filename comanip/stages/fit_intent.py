@@ -29,7 +29,7 @@ from torch import nn  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
 from comanip.artifacts.checkpoints import save_checkpoint  # noqa: E402
-from comanip.artifacts.store import DataError, TrialStore, resolve_store  # noqa: E402
+from comanip.artifacts.store import DataError, TrialStore  # noqa: E402
 from comanip.config import validate  # noqa: E402
 from comanip.intent.estimator import (  # noqa: E402
     CLASSES,
@@ -293,7 +293,7 @@ def _validation_split(train_idx: list[int], seed: int) -> tuple[list[int], list[
 def run(cfg: DictConfig, run_dir: Path) -> dict:
     validate(cfg)
     seed_everything(int(cfg.seed))
-    store = resolve_store(cfg, say=log.info)
+    store = TrialStore.load(cfg.data.store)  # prepared: an explicit path
     cache_to = cache_path(cfg, store.data_hash) if cfg.intent.checkpoint == "auto" else None
     report = fit_and_report(cfg, store, Path(run_dir), cache_to=cache_to)
     pc = report["per_class"]

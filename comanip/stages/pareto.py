@@ -10,81 +10,16 @@ to put the most winners on the front (the thesis found w = 0.65 with 8 of 11 on 
 
 from __future__ import annotations
 
-import json
-from dataclasses import dataclass
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from comanip.artifacts.keys import digest, section_key
-from comanip.artifacts.store import DataError, TrialStore, resolve_store
+from comanip.artifacts.store import TrialStore
 from comanip.config import CONDITIONS as FIXED
 from comanip.config import validate
-from comanip.sim.metrics import lowpass_alpha
+from comanip.sim.reward import Scalers, chunk_measures
 from comanip.utils import write_json
-
-
-@dataclass
-class Scalers:
-    """Chunk effort min-max and chunk jerk quantile transform (uniform output)."""
-
-    effort_min: float
-    effort_max: float
-    jerk_quantiles: list[float]  # the jerk at evenly spaced probabilities 0 .. 1
-
-    def effort(self, P):
-        span = max(self.effort_max - self.effort_min, 1e-12)
-        return _clip01((P - self.effort_min) / span)
-
-    def jerk(self, J):
-        q = np.asarray(self.jerk_quantiles)
-        levels = np.linspace(0.0, 1.0, q.size)
-        if isinstance(J, torch.Tensor):
-            xp = torch.as_tensor(q, dtype=J.dtype)
-            return _interp_torch(J, xp, torch.as_tensor(levels, dtype=J.dtype))
-        return np.interp(J, q, levels)
-
-    def to_dict(self) -> dict:
-        return {"effort_min": self.effort_min, "effort_max": self.effort_max,
-                "jerk_quantiles": list(self.jerk_quantiles)}  # fmt: skip
-
-    @classmethod
-    def from_dict(cls, d: dict) -> Scalers:
-        quantiles = [float(v) for v in d["jerk_quantiles"]]
-        return cls(float(d["effort_min"]), float(d["effort_max"]), quantiles)
-
-
-def _clip01(x):
-    return x.clamp(0.0, 1.0) if isinstance(x, torch.Tensor) else np.clip(x, 0.0, 1.0)
-
-
-def _interp_torch(x: torch.Tensor, xp: torch.Tensor, fp: torch.Tensor) -> torch.Tensor:
-    """np.interp for tensors (xp increasing; flat outside)."""
-    idx = torch.searchsorted(xp, x.contiguous()).clamp(1, len(xp) - 1)
-    x0, x1 = xp[idx - 1], xp[idx]
-    f0, f1 = fp[idx - 1], fp[idx]
-    t = ((x - x0) / (x1 - x0).clamp_min(1e-30)).clamp(0.0, 1.0)
-    return f0 + t * (f1 - f0)
-
-
-def chunk_measures(v: np.ndarray, F_h: np.ndarray, dt: float, cutoff: float, chunk: int):
-    """Effort and jerk of each ``chunk``-tick piece of a trial (the last piece may be shorter),
-    with the same low-pass and differences as the env's streaming meter."""
-    a = lowpass_alpha(cutoff, dt)
-    vf = np.zeros_like(v, dtype=np.float64)
-    prev = 0.0
-    for k, value in enumerate(v):  # same recursion as the env, starting at rest
-        prev = prev + a * (value - prev)
-        vf[k] = prev
-    d2 = np.diff(np.concatenate(([0.0, 0.0], vf)), 2) / (dt * dt)
-    power = np.abs(F_h * v) * dt
-    jerk_inc = d2 * d2 * dt
-    n = int(np.ceil(len(v) / chunk))
-    P = np.array([power[i * chunk : (i + 1) * chunk].sum() for i in range(n)])
-    J = np.array([jerk_inc[i * chunk : (i + 1) * chunk].sum() for i in range(n)])
-    return P, J
 
 
 def fit_scalers(
@@ -145,32 +80,6 @@ def choose_w(store: TrialStore, scalers: Scalers, per_trial: dict, grid: list[fl
     }
 
 
-# --------------------------------------------------------------------------- the reward
-@dataclass
-class Reward:
-    """Per-chunk cost w P_s + (1 - w) J_s with P_s, J_s scaled to [0, 1] (the env's reward is
-    its negative). Without scalers (``reward.scalers=none``) P and J are divided by fixed
-    scales instead."""
-
-    w: float
-    scalers: Scalers | None
-    effort_scale: float = 1.0
-    jerk_scale: float = 1.0
-    time_cost: float = 0.0  # per chunk before the episode ends, in the reward only
-
-    def scaled(self, P, J):
-        if self.scalers is None:
-            return P / self.effort_scale, J / self.jerk_scale
-        return self.scalers.effort(P), self.scalers.jerk(J)
-
-    def cost(self, P, J):
-        return self.combine(*self.scaled(P, J))
-
-    def combine(self, Ps, Js):
-        """w P_s + (1 - w) J_s of already scaled effort and jerk (per chunk or their means)."""
-        return self.w * Ps + (1.0 - self.w) * Js
-
-
 def settings(cfg) -> dict:
     """What the analysis depends on besides the data (its cache key): the pareto section and
     the env's (the chunk length and the jerk filter among them)."""
@@ -180,41 +89,6 @@ def settings(cfg) -> dict:
 def cache_path(cfg, data_hash: str) -> Path:
     key = digest({"data": data_hash, **settings(cfg)})
     return Path(cfg.paths.cache) / "pareto" / f"pareto-{key}.json"
-
-
-def resolve_analysis(cfg, say=print) -> Path:
-    """The pareto.json ``reward.scalers`` names; ``auto``: the cache, analysing the config's
-    store on first use (and saying so)."""
-    from comanip.artifacts.checkpoints import resolve_artifact
-
-    def fit(cfg, store, path):
-        write_json(path, analyze(cfg, store))
-
-    path = resolve_artifact(cfg, cfg.reward.scalers, cache_path, fit, "Pareto analysis", say)
-    if not path.is_file():
-        raise DataError(f"reward.scalers: no Pareto analysis at {path}")
-    return path
-
-
-@lru_cache(maxsize=16)
-def _read(path: str, mtime: float) -> dict:
-    try:
-        result = json.loads(Path(path).read_text())
-        return {"scalers": Scalers.from_dict(result["scalers"]), "w": float(result["w"])}
-    except (ValueError, KeyError, TypeError) as err:
-        raise DataError(f"reward.scalers: {path} is not a pareto.json ({err})") from None
-
-
-def make_reward(cfg, say=print) -> Reward:
-    """The reward ``cfg.reward`` describes (resolving the Pareto analysis when it needs one)."""
-    r = cfg.reward
-    if r.scalers == "none":
-        return Reward(float(r.w), None, float(r.effort_scale), float(r.jerk_scale),
-                      float(r.time_cost))  # fmt: skip
-    path = resolve_analysis(cfg, say=say)
-    found = _read(str(path), path.stat().st_mtime)
-    w = found["w"] if r.w == "auto" else float(r.w)
-    return Reward(w, found["scalers"], time_cost=float(r.time_cost))
 
 
 # --------------------------------------------------------------------------- the command
@@ -262,7 +136,7 @@ def analyze(cfg, store: TrialStore) -> dict:
 def run(cfg, run_dir):
     validate(cfg)
     run_dir = Path(run_dir)
-    store = resolve_store(cfg)
+    store = TrialStore.load(cfg.data.store)  # prepared: an explicit path
     result = analyze(cfg, store)
     write_json(run_dir / "pareto.json", result)
     fig_pareto(result, run_dir / "fig4_6_pareto.png")

@@ -31,7 +31,6 @@ from pathlib import Path
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
-from tensordict import TensorDict
 from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.data import Categorical, LazyTensorStorage, TensorDictReplayBuffer
@@ -124,10 +123,8 @@ def save_training(path: Path, cfg, policy, loss, target, optim, buffer, counters
     state = {f"policy/{k}": v for k, v in policy.state_dict().items()}
     params = loss.target_value_network_params.flatten_keys("/")
     state.update({f"target/{k}": v.detach().clone() for k, v in params.items()})
-    stored = buffer[: len(buffer)].exclude("index") if len(buffer) else TensorDict()
-    state.update({f"buffer/{k}": v for k, v in stored.flatten_keys("/").items()})
+    state["buffer"] = buffer.state_dict()  # storage, writer and sampler, as TorchRL keeps them
     state["optimizer"] = optim.state_dict()
-    state["writer"] = buffer._writer.state_dict()
     state["counters"] = {f.name: getattr(counters, f.name) for f in fields(Counters)}
     state["target_counter"] = int(target.counter)
     state["rng/torch"] = torch.get_rng_state()
@@ -149,10 +146,7 @@ def load_training(path, cfg, policy, loss, target, optim, buffer, counters, env)
     for k in params.keys():  # noqa: SIM118 (a TensorDict: keys() is the API)
         params[k].data.copy_(state[f"target/{k}"])
     optim.load_state_dict(state["optimizer"])
-    stored = {k[7:]: v for k, v in state.items() if k.startswith("buffer/")}
-    if stored:
-        buffer.extend(TensorDict(stored).unflatten_keys("/").auto_batch_size_(1))
-    buffer._writer.load_state_dict(state["writer"])
+    buffer.load_state_dict(state["buffer"])
     for k, v in state["counters"].items():
         setattr(counters, k, int(v))
     target.counter = int(state["target_counter"])
@@ -192,11 +186,16 @@ def final_comparison(cfg: DictConfig, policy) -> dict:
 
 
 # --------------------------------------------------------------------------- the loop
-def run(cfg: DictConfig, run_dir: Path) -> dict:
-    validate(cfg)
+def require_learning_agent(cfg: DictConfig) -> None:
     if cfg.agent.kind != "ddqn":
         raise ConfigError("agent", f"train needs agent=ddqn (the only learning agent), got "
                           f"'{cfg.agent.kind}'")  # fmt: skip
+
+
+def run(cfg: DictConfig, run_dir: Path) -> dict:
+    """Train on a prepared config (its person, estimator and scalers explicit paths)."""
+    validate(cfg)
+    require_learning_agent(cfg)
     seed_everything(int(cfg.seed))
     run_dir = Path(run_dir)
     a, t = cfg.agent, cfg.train
@@ -236,35 +235,11 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
         buffer.extend(batch.reshape(-1).select(*BUFFER_KEYS))
 
         tick = time.perf_counter()
-        losses, qs = [], []
-        if len(buffer) >= max(int(a.warmup_frames), int(a.batch_size)):
-            for _ in range(int(a.updates_per_batch)):
-                sample = buffer.sample()
-                out = loss(sample)
-                optim.zero_grad()
-                out["loss"].backward()
-                torch.nn.utils.clip_grad_norm_(loss.parameters(), float(a.grad_clip))
-                optim.step()
-                counters.updates += 1
-                losses.append(float(out["loss"].detach()))
-            with torch.no_grad():  # Q of the actions taken, on the last sample
-                qs.append(float(policy(sample.select("obs"))["chosen_action_value"].mean()))
+        losses, qs = gradient_steps(cfg, policy, loss, optim, buffer, counters)
         update_time += time.perf_counter() - tick
 
-        ticks = counters.frames * int(cfg.env.decision_ticks)
-        row = {"episodes": counters.episodes, "epsilon": float(explore[1].eps),
-               "ticks_per_second": ticks / max(env_time, 1e-9),
-               "updates_per_second": counters.updates / max(update_time, 1e-9)}  # fmt: skip
-        if losses:
-            row.update(loss=float(np.mean(losses)), q_value=float(np.mean(qs)))
-        if len(finished):
-            row.update(
-                episode_return=float(finished["episode_return"].mean()),
-                cost=float(finished["episode_cost"].mean()),
-                effort=float(finished["episode_effort_scaled"].mean()),
-                jerk=float(finished["episode_jerk_scaled"].mean()),
-                success=float(finished["success"].float().mean()),
-            )
+        row = progress_row(cfg, counters, float(explore[1].eps), env_time, update_time, losses,
+                           qs, finished)  # fmt: skip
         log_row(logger, "train", row, step=counters.episodes)
         bar.update(counters.episodes - bar.n)
         bar.set_postfix(ret=f"{row.get('episode_return', float('nan')):.2f}",
@@ -291,13 +266,62 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     comparison = final_comparison(cfg, policy)
     log_row(logger, "eval", comparison["ddqn"], step=counters.episodes)
     close_logger(logger)
+    return report(cfg, run_dir, counters, final, comparison, float(env.reward.w),
+                  (wall, env_time, update_time))  # fmt: skip
+
+
+def gradient_steps(cfg, policy, loss, optim, buffer, counters) -> tuple[list[float], list[float]]:
+    """``agent.updates_per_batch`` DDQN updates once the buffer holds enough transitions;
+    the losses, and the Q value of the actions taken on the last sample."""
+    a = cfg.agent
+    losses, qs = [], []
+    if len(buffer) < max(int(a.warmup_frames), int(a.batch_size)):
+        return losses, qs
+    for _ in range(int(a.updates_per_batch)):
+        sample = buffer.sample()
+        out = loss(sample)
+        optim.zero_grad()
+        out["loss"].backward()
+        torch.nn.utils.clip_grad_norm_(loss.parameters(), float(a.grad_clip))
+        optim.step()
+        counters.updates += 1
+        losses.append(float(out["loss"].detach()))
+    with torch.no_grad():
+        qs.append(float(policy(sample.select("obs"))["chosen_action_value"].mean()))
+    return losses, qs
+
+
+def progress_row(cfg, counters, eps: float, env_time: float, update_time: float, losses, qs,
+                 finished) -> dict:  # fmt: skip
+    """One line of the training log: progress, rates, losses and the finished episodes."""
+    ticks = counters.frames * int(cfg.env.decision_ticks)
+    row = {"episodes": counters.episodes, "epsilon": eps,
+           "ticks_per_second": ticks / max(env_time, 1e-9),
+           "updates_per_second": counters.updates / max(update_time, 1e-9)}  # fmt: skip
+    if losses:
+        row.update(loss=float(np.mean(losses)), q_value=float(np.mean(qs)))
+    if len(finished):
+        row.update(
+            episode_return=float(finished["episode_return"].mean()),
+            cost=float(finished["episode_cost"].mean()),
+            effort=float(finished["episode_effort_scaled"].mean()),
+            jerk=float(finished["episode_jerk_scaled"].mean()),
+            success=float(finished["success"].float().mean()),
+        )
+    return row
+
+
+def report(cfg, run_dir: Path, counters, final: Path, comparison: dict, w: float,
+           times: tuple[float, float, float]) -> dict:  # fmt: skip
+    """train_metrics.json and the closing lines."""
+    wall, env_time, update_time = times
     result = {
         "episodes": counters.episodes, "frames": counters.frames, "updates": counters.updates,
         "batches": counters.batches, "wall_time_s": wall, "env_time_s": env_time,
         "update_time_s": update_time,
         "ticks_per_second": counters.frames * int(cfg.env.decision_ticks) / max(env_time, 1e-9),
         "updates_per_second": counters.updates / max(update_time, 1e-9),
-        "checkpoint": str(final), "w": float(env.reward.w), "final_eval": comparison,
+        "checkpoint": str(final), "w": w, "final_eval": comparison,
     }  # fmt: skip
     write_json(run_dir / "train_metrics.json", result)
     d, n = comparison["ddqn"], comparison["ann"]

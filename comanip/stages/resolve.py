@@ -1,0 +1,193 @@
+"""Resolve every ``auto`` artifact of a config once, at the top of a command.
+
+    cfg = prepare(cfg)      # each ``auto`` becomes the path of a cached, content-addressed file
+
+The walk follows the artifact graph: trial store -> reward scalers (the Pareto analysis) ->
+intent estimator -> learned person -> agent. Whatever is missing is built into the cache and
+announced (one line each). Two processes that need the same missing artifact build it once: the
+first holds a lock beside it, the other waits and then reuses it. Everything below this module
+(the env, the people, the estimator, the policies) only accepts resolved paths.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import hashlib
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf, open_dict
+
+from comanip.artifacts.keys import USE, digest, section_key
+from comanip.artifacts.scalers import make_reward
+from comanip.artifacts.store import DataError, TrialStore
+from comanip.config import validate
+from comanip.humans import cvae
+from comanip.intent import estimator
+from comanip.stages import pareto
+from comanip.stages.collect import build_store, store_path
+from comanip.utils import check_writable, write_json
+
+ARTIFACTS = ("store", "scalers", "intent", "human", "agent")
+
+
+def prepare(cfg: DictConfig, *, skip: tuple[str, ...] = (), store: bool = False,
+            say=print) -> DictConfig:  # fmt: skip
+    """A copy of ``cfg`` whose ``auto`` artifacts (those it uses, but not those in ``skip``:
+    what the calling command makes itself) are explicit paths. The trial store is resolved
+    when an artifact is fitted on it, or with ``store=True`` (a command that reads it). The
+    config is validated first, so a bad value fails before anything is built."""
+    validate(cfg)
+    out = cfg.copy()
+    found: list[TrialStore] = []
+
+    def the_store() -> TrialStore:
+        if not found:
+            found.append(resolve_store(out, say=say))
+            if out.data.store == "auto":
+                out.data.store = str(found[0].path)
+        return found[0]
+
+    with open_dict(out):
+        if store:
+            the_store()
+        if _wants(out.reward.scalers, "scalers", skip):
+            out.reward.scalers = str(_cached(out, the_store(), pareto.cache_path, _fit_scalers,
+                                             "Pareto analysis", say))  # fmt: skip
+        if out.intent.kind == "ann" and _wants(out.intent.checkpoint, "intent", skip):
+            out.intent.checkpoint = str(_cached(out, the_store(), estimator.cache_path,
+                                                _fit_intent, "intent estimator", say))  # fmt: skip
+        if out.human.kind == "cvae" and _wants(out.human.checkpoint, "human", skip):
+            out.human.checkpoint = str(_cached(out, the_store(), cvae.cache_path, _fit_human,
+                                               "C-VAE person", say))  # fmt: skip
+        if out.agent.kind == "ddqn" and _wants(out.agent.checkpoint, "agent", skip):
+            out.agent.checkpoint = str(resolve_agent_checkpoint(out, say=say))
+    return out
+
+
+def _wants(value, name: str, skip: tuple[str, ...]) -> bool:
+    return str(value) == "auto" and name not in skip
+
+
+# --------------------------------------------------------------------------- the store
+def resolve_store(cfg: DictConfig, progress: bool = True, say=print) -> TrialStore:
+    """The store at ``data.store``; with ``auto``, build the synthetic one if it is missing."""
+    path = store_path(cfg)
+    if cfg.data.store == "auto" and not path.exists():
+        check_writable(path.parent)
+        with artifact_lock(path, say):
+            if not path.exists():
+                say(f"comanip: no trial store for this config yet; collecting it into {path}")
+                build_store(cfg, progress=progress)
+    return TrialStore.load(path)
+
+
+# --------------------------------------------------------------------------- fitted artifacts
+def _cached(cfg: DictConfig, store: TrialStore, cache_path: Callable, fit: Callable, what: str,
+            say) -> Path:  # fmt: skip
+    """The cached artifact for this data and these settings, fitted first if it is missing."""
+    path = cache_path(cfg, store.data_hash)
+    if not path.exists():
+        check_writable(path.parent)
+        with artifact_lock(path, say):
+            if not path.exists():  # another process may have made it while we waited
+                say(f"comanip: no {what} for this data yet; fitting it into {path}")
+                fit(cfg, store, path)
+    return path
+
+
+def _fit_scalers(cfg, store, path) -> None:
+    write_json(path, pareto.analyze(cfg, store))
+
+
+def _fit_intent(cfg, store, path) -> None:
+    from comanip.stages.fit_intent import fit_and_report
+
+    fit_and_report(cfg, store, out_dir=None, cache_to=path)
+
+
+def _fit_human(cfg, store, path) -> None:
+    from comanip.stages.fit_human import fit_model
+
+    fit_model(cfg, store, cache_to=path)
+
+
+# --------------------------------------------------------------------------- the agent
+def training_key(cfg: DictConfig) -> str:
+    """What a trained agent depends on: the key fields of every section that shapes its
+    training (:mod:`comanip.artifacts.keys`), the seed and the task, the reward's actual
+    scalers and weight, and the exact person and estimator it was trained with (their files'
+    hashes). ``cfg`` must be prepared (its person, estimator and scalers explicit)."""
+    sections = ("agent", "plant", "task", "schedule", "env", "safety", "faults", "human")
+    parts = {k: section_key(cfg, k, USE) for k in sections}
+    parts["id"], parts["seed"] = int(cfg.id), int(cfg.seed)
+    reward = make_reward(cfg)  # the content of the scalers, wherever they were read from
+    parts["reward"] = section_key(cfg, "reward", USE) | {
+        "w": reward.w,
+        "scalers": reward.scalers.to_dict() if reward.scalers else None,
+    }
+    if cfg.human.kind == "cvae":  # the fitted model itself
+        parts["human_checkpoint"] = _file_hash(cfg.human.checkpoint, "human.checkpoint")
+    else:  # the synthetic people
+        parts["panel"] = section_key(cfg, "panel", USE)
+    if cfg.intent.kind != "none":
+        parts["intent"] = _file_hash(cfg.intent.checkpoint, "intent.checkpoint")
+    return digest(parts)
+
+
+def _file_hash(value: str, key: str) -> str:
+    from comanip.artifacts.checkpoints import resolved
+
+    return hashlib.sha256(resolved(value, key).read_bytes()).hexdigest()[:16]
+
+
+def resolve_agent_checkpoint(cfg: DictConfig, say=print) -> Path:
+    """``agent.checkpoint``: a path, or ``auto``: the cache, training the agent first (with
+    ``python -m comanip.train``'s loop, saying so) when this exact setup has none yet."""
+    if cfg.agent.checkpoint != "auto":
+        return Path(cfg.agent.checkpoint)
+    cfg = prepare(cfg, skip=("agent",), say=say)
+    run_dir = Path(cfg.paths.cache) / "agents" / f"ddqn-{training_key(cfg)}"
+    final = run_dir / "checkpoints" / "final.pt"
+    if not final.exists():
+        check_writable(run_dir.parent)
+        with artifact_lock(final, say):
+            if not final.exists():
+                from comanip.stages.train import run
+
+                say(f"comanip: no trained DDQN agent for this setup yet (seed {cfg.seed}, id "
+                    f"{cfg.id}); training it into {run_dir}")  # fmt: skip
+                run(cfg, run_dir)
+    return final
+
+
+# --------------------------------------------------------------------------- locking
+@contextmanager
+def artifact_lock(path: Path, say=print) -> Iterator[None]:
+    """An exclusive lock beside ``path`` for as long as it is being built (``flock``: released
+    by the OS if the holder dies)."""
+    lock = Path(path).parent / f".{Path(path).name}.lock"
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    with lock.open("a") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            say(f"comanip: another process is building {path}; waiting for it")
+            fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def describe(cfg: DictConfig) -> dict[str, str]:
+    """The artifact paths a prepared config uses (for run records)."""
+    view = OmegaConf.to_container(cfg, resolve=True)
+    return {"store": view["data"]["store"], "scalers": view["reward"]["scalers"],
+            "intent": view["intent"]["checkpoint"], "human": view["human"].get("checkpoint"),
+            "agent": view["agent"].get("checkpoint")}  # fmt: skip
+
+
+__all__ = ["ARTIFACTS", "DataError", "artifact_lock", "prepare", "resolve_agent_checkpoint",
+           "resolve_store", "training_key"]
