@@ -55,3 +55,14 @@ def test_force_limit_is_respected():
     for _ in range(20):
         td = env.step(td.set("action", torch.full((6,), 2)))["next"]
     assert env.trace_arrays()["F_h"].abs().max() <= 30.0 + 1e-4
+
+
+def test_both_person_models_implement_the_declared_interface(human_checkpoint):
+    from comanip.humans.base import Person
+
+    for overrides in (["human=parametric"], ["human=cvae", f"human.checkpoint={human_checkpoint}"]):
+        env = comanip.make_env(comanip.compose([*overrides, "reward.scalers=none"]), batch_size=2)
+        assert isinstance(env.human, Person)
+        assert env.human.n_subjects == (6 if overrides[0] == "human=parametric" else 1)
+        td = env.reset()
+        assert (env.sim["subject"] < env.human.n_subjects).all() and td["obs"].shape[0] == 2

@@ -32,6 +32,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from comanip.artifacts.scalers import make_reward
+from comanip.humans.base import Person
 from comanip.humans.parametric import make_human
 from comanip.intent.estimator import make_intent
 from comanip.sim.faults import make_faults
@@ -69,7 +70,7 @@ class CoManipEnv(EnvBase):
         self.dt = float(cfg.plant.dt)
         self.plant = make_plant(cfg)
         self.task = Task(cfg.task.D, cfg.task.hold_time, cfg.task.time_limit, self.dt)
-        self.human = make_human(cfg, self.dt)
+        self.human: Person = make_human(cfg, self.dt)
         self.intent = make_intent(cfg)
         self.needs_window = bool(getattr(self.intent, "needs_window", False))
         self.window = int(cfg.intent.window)
@@ -172,10 +173,10 @@ class CoManipEnv(EnvBase):
             return default
 
         subject = pick(
-            "subject", torch.randint(self.human.panel.n_subjects, (m,), generator=self.rng)
+            "subject", torch.randint(self.human.n_subjects, (m,), generator=self.rng)
         ).long()
-        if m and (int(subject.max()) >= self.human.panel.n_subjects or int(subject.min()) < 0):
-            raise ValueError(f"subject must be in [0, {self.human.panel.n_subjects})")
+        if m and (int(subject.max()) >= self.human.n_subjects or int(subject.min()) < 0):
+            raise ValueError(f"subject must be in [0, {self.human.n_subjects})")
         fitts_id = pick("fitts_id", torch.full((m,), self.default_id))
         G_fixed = pick("G_fixed", torch.full((m,), self.default_G_fixed))
         G_H0 = torch.where(

@@ -86,18 +86,18 @@ def run_episodes(
     """Simulate ``episodes`` whole episodes in batches of at most ``batch``.
 
     ``reset`` may give per-episode ``subject``, ``fitts_id`` and ``G_fixed`` (length
-    ``episodes``); by default the subjects cycle through the panel and the rest follows cfg.
+    ``episodes``); by default the subjects cycle through the person's (all of the panel's; the
+    one C-VAE person's) and the rest follows cfg.
     """
     batch = int(batch or cfg.eval.batch)
     policy = policy if policy is not None else make_policy(cfg)
-    n_subjects = int(cfg.panel.n_subjects)
     parts = []
     starts = range(0, episodes, batch)
     bar = tqdm(total=episodes, desc=desc, disable=None if progress else True, leave=False)
     for k, start in enumerate(starts):
         n = min(batch, episodes - start)
         env = make_env(cfg, batch_size=n, record=True, seed=seed + 7919 * k)
-        chosen = {"subject": torch.arange(start, start + n) % n_subjects}
+        chosen = {"subject": torch.arange(start, start + n) % env.human.n_subjects}
         if reset is not None:
             chosen.update({key: torch.as_tensor(v)[start : start + n] for key, v in reset.items()})
         done_before = bar.n

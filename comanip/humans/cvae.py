@@ -185,7 +185,7 @@ class CVAEHuman(TensorDictModuleBase):
     """The learned person for a whole batch, one tick per call (LSTM state carried).
 
     Reads ``x``, ``v``, ``G_H`` (the cart and gain after the last tick) and the state under
-    ``"human"``; writes ``F_h`` for this tick. Same interface as the parametric panel.
+    ``"human"``; writes ``F_h`` for this tick (the :class:`comanip.humans.base.Person` interface).
     """
 
     in_keys = ["x", "v", "G_H", "F_h", "human"]
@@ -198,7 +198,7 @@ class CVAEHuman(TensorDictModuleBase):
         self.xi_0, self.xi_lambda = xi_0, xi_lambda
         self.force_limit = force_limit
         self.hidden = model.decoder.lstm.hidden_size
-        self.panel = _OneSubject()
+        self.n_subjects = 1  # one (stochastic) person (comanip.humans.base.Person)
 
     def initial_state(self, batch: int) -> TensorDict:
         return TensorDict(
@@ -239,12 +239,6 @@ class CVAEHuman(TensorDictModuleBase):
         s["h"], s["c"] = h[0], c[0]
         td["F_h"] = F.clamp(-self.force_limit, self.force_limit)
         return td
-
-
-class _OneSubject:
-    """The learned person is one (stochastic) person: subject ids are accepted and ignored."""
-
-    n_subjects = 10**6
 
 
 # --------------------------------------------------------------------------- checkpoints

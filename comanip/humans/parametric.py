@@ -80,6 +80,7 @@ class ParametricHuman(TensorDictModuleBase):
     ):
         super().__init__()
         self.panel = panel
+        self.n_subjects = int(panel.n_subjects)  # comanip.humans.base.Person
         self.D, self.dt, self.K, self.tau, self.G_nom = D, dt, K, tau, G_nom
         self.hist_len = int(math.ceil(max_delay / dt)) + 1
         wc = 2.0 * math.pi * noise_cutoff

@@ -1,0 +1,41 @@
+"""The one interface every person model implements, and the env relies on.
+
+A person is a TensorDict module over the env's per-tick state ``sim`` (batch ``[N]``):
+
+- reads ``x``, ``v``, ``G_H`` (the cart and the gain after the last tick; the C-VAE also its
+  last force ``F_h``) and its own state under ``"human"``; writes ``F_h`` for this tick;
+- ``initial_state(N)``: its state for ``N`` episodes at rest (stored under ``"human"``);
+- ``reset(state, mask, subject, fitts_id, G_H0, gen)``: the masked entries start a trial as
+  ``subject`` (an index in ``[0, n_subjects)``) at Fitts ID ``fitts_id`` with the gain
+  ``G_H0``, drawing any per-trial randomness from the env's generator ``gen``;
+- ``n_subjects``: how many distinct people it can be (the synthetic panel: its subjects; the
+  learned C-VAE person: 1, one stochastic person).
+
+The parametric panel (:mod:`comanip.humans.parametric`) and the C-VAE person
+(:mod:`comanip.humans.cvae`) implement it; a new person model is a class with these members.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+
+
+@runtime_checkable
+class Person(Protocol):
+    in_keys: list
+    out_keys: list
+
+    @property
+    def n_subjects(self) -> int: ...
+
+    def initial_state(self, batch: int) -> TensorDict: ...
+
+    def reset(self, state: TensorDict, mask: torch.Tensor, subject: torch.Tensor,
+              fitts_id: torch.Tensor, G_H0: torch.Tensor,
+              gen: torch.Generator | None) -> None: ...  # fmt: skip
+
+    def __call__(self, td: TensorDictBase, gen: torch.Generator | None = None) -> TensorDictBase:
+        ...
