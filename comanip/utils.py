@@ -27,6 +27,28 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+class EarlyStopping:
+    """Keep the weights of the best validation loss; stop after ``patience`` epochs without an
+    improvement (0: never stop early)."""
+
+    def __init__(self, patience: int, min_delta: float = 1e-5):
+        self.patience, self.min_delta = int(patience), min_delta
+        self.best, self.since, self.state = float("inf"), 0, None
+
+    def step(self, loss: float, module: torch.nn.Module) -> bool:
+        """Record this epoch's validation loss; True when training should stop."""
+        if loss < self.best - self.min_delta:
+            self.best, self.since = loss, 0
+            self.state = {k: v.clone() for k, v in module.state_dict().items()}
+            return False
+        self.since += 1
+        return bool(self.patience) and self.since >= self.patience
+
+    def restore(self, module: torch.nn.Module) -> None:
+        if self.state is not None:
+            module.load_state_dict(self.state)
+
+
 def clean_json(value: Any) -> Any:
     """NaN and inf are not JSON: write them as null. NumPy scalars become Python numbers."""
     if isinstance(value, dict):

@@ -223,3 +223,19 @@ def test_nan_intent_weights_do_not_pass_for_fixed_nom(tmp_path, intent_checkpoin
                f"intent.checkpoint={bad}")  # fmt: skip
     assert out.returncode == 2, out.stderr[-2000:]
     assert out.stderr.strip().count("\n") == 0 and "holds NaN or inf" in out.stderr
+
+
+def test_early_stopping_keeps_the_best_weights_and_stops_after_patience():
+    from comanip.utils import EarlyStopping
+
+    net = torch.nn.Linear(1, 1)
+    stopper = EarlyStopping(patience=2)
+    stops = []
+    for k, loss in enumerate([3.0, 1.0, 2.0, 1.5, 0.5]):
+        with torch.no_grad():
+            net.weight.fill_(float(k))
+        stops.append(stopper.step(loss, net))
+    assert stops == [False, False, False, True, False]
+    stopper.restore(net)
+    assert float(net.weight.detach()) == 4.0  # the epoch of loss 0.5
+    assert not any(EarlyStopping(0).step(x, net) for x in [1.0, 2.0, 3.0, 4.0])  # 0: never

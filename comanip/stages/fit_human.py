@@ -34,7 +34,7 @@ from comanip.episodes.analysis import COLORS, PROFILE_POINTS, normalized_profile
 from comanip.episodes.rollout import measure, run_episodes  # noqa: E402
 from comanip.humans.cvae import CHANNELS, build, fit_settings, kl_divergence, step  # noqa: E402
 from comanip.sim.task import zone_width  # noqa: E402
-from comanip.utils import seed_everything, write_json  # noqa: E402
+from comanip.utils import EarlyStopping, seed_everything, write_json  # noqa: E402
 
 log = logging.getLogger(__name__)
 COMPARED = ("F_ave", "movement_time", "effort")  # within 20 % of the data
@@ -119,7 +119,7 @@ def fit_model(
     opt = torch.optim.Adam(model.parameters(), lr=float(h.lr))
     gen = torch.Generator().manual_seed(int(h.fit_seed))
     window, klw = int(h.window), float(h.kl_weight)
-    best, best_state, since, history = float("inf"), None, 0, []
+    stopper, history = EarlyStopping(int(h.patience)), []
     quiet = None if progress else True
     bar = tqdm(range(int(h.epochs)), desc="fit human", disable=quiet, leave=False)
     # batches of trials of similar length (little padding), in a new random order each epoch
@@ -143,15 +143,10 @@ def fit_model(
         val = float(v_recon + klw * v_kl)
         history.append({"epoch": epoch, "val_recon": float(v_recon), "val_kl": float(v_kl)})
         bar.set_postfix(recon=f"{float(v_recon):.4f}", kl=f"{float(v_kl):.3f}")
-        if val < best - 1e-5:
-            best, since = val, 0
-            best_state = {k: v.clone() for k, v in model.state_dict().items()}
-        else:
-            since += 1
-            if h.patience and since >= int(h.patience):
-                break
+        if stopper.step(val, model):
+            break
     bar.close()
-    model.load_state_dict(best_state)
+    stopper.restore(model)
     rollout_history = []
     if int(h.rollout_epochs) > 0:
         rollout_history = finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress)

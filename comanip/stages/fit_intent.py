@@ -40,7 +40,7 @@ from comanip.intent.estimator import (  # noqa: E402
     phase_labels,
     windows,
 )
-from comanip.utils import seed_everything, write_json  # noqa: E402
+from comanip.utils import EarlyStopping, seed_everything, write_json  # noqa: E402
 
 log = logging.getLogger(__name__)
 VALIDATION_FRACTION = 0.1  # of the training trials, for early stopping
@@ -94,7 +94,7 @@ def train(
     opt = torch.optim.Adam(net.parameters(), lr=float(ic.lr))
     ce = nn.CrossEntropyLoss()
     gen = torch.Generator().manual_seed(int(ic.fit_seed))
-    best, best_state, since, history = float("inf"), None, 0, []
+    stopper, history = EarlyStopping(int(ic.patience)), []
     bar = tqdm(
         range(int(ic.epochs)), desc="fit intent", disable=None if progress else True, leave=False
     )
@@ -115,16 +115,10 @@ def train(
         history.append({"epoch": epoch, "loss": total / len(X), "val_loss": val_loss,
                         "val_accuracy": val_acc})  # fmt: skip
         bar.set_postfix(loss=f"{total / len(X):.3f}", val=f"{val_loss:.3f}", acc=f"{val_acc:.3f}")
-        if val_loss < best - 1e-5:
-            best, since = val_loss, 0
-            best_state = {k: v.clone() for k, v in net.state_dict().items()}
-        else:
-            since += 1
-            if ic.patience and since >= int(ic.patience):
-                break
+        if stopper.step(val_loss, net):
+            break
     bar.close()
-    if best_state is not None:
-        net.load_state_dict(best_state)
+    stopper.restore(net)
     return net.eval(), history
 
 
