@@ -8,6 +8,12 @@ env.multipliers))`` multipliers of K_HII, the observation the last ``env.obs_tic
 Hydra overrides::
 
     env = gymnasium.make("comanip/CoManip-v0", overrides=["id=4", "human=cvae"])
+
+The actions are what a learning agent would choose, so the controller around them is the
+adaptive one (``agent=ann`` and its intent estimator, unless the overrides name another
+adaptive agent); a fixed-gain agent (``agent=fixed_*``) pins ``G_H`` and would ignore every
+action, so it is refused.
+Missing artifacts (the trial store, the intent estimator, ...) are built on first use.
 """
 
 from __future__ import annotations
@@ -18,9 +24,11 @@ import torch
 from gymnasium import spaces
 
 import comanip
+from comanip.config import ConfigError
 
 ENV_ID = "comanip/CoManip-v0"
-DEFAULT = ("intent=ann",)  # the agent's multiplier acts on the intent-driven schedule
+DEFAULT = ()
+ACTING = "agent=ann"  # the agent's multiplier acts on the intent-driven schedule
 
 
 class CoManipGymEnv(gymnasium.Env):
@@ -28,7 +36,11 @@ class CoManipGymEnv(gymnasium.Env):
 
     def __init__(self, overrides: list[str] | tuple[str, ...] = DEFAULT, cfg=None):
         super().__init__()
-        self.cfg = cfg if cfg is not None else comanip.compose(list(overrides))
+        self.cfg = cfg if cfg is not None else comanip.compose([ACTING, *overrides])
+        if self.cfg.agent.kind == "fixed":
+            raise ConfigError("agent", f"agent=fixed_{self.cfg.agent.gain} pins G_H: the "
+                              "Gymnasium env's actions would do nothing; leave agent out (the "
+                              "adaptive agent=ann is the default)")  # fmt: skip
         self._env = comanip.make_env(self.cfg, batch_size=1, prepare=True)
         n_obs = int(self.cfg.env.obs_ticks) * 4
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(n_obs,), dtype=np.float32)

@@ -12,7 +12,7 @@ import comanip.gym  # noqa: F401  (registers comanip/CoManip-v0)
 
 @pytest.fixture
 def env(intent_checkpoint):
-    e = gymnasium.make("comanip/CoManip-v0", overrides=["id=4", "intent=ann",
+    e = gymnasium.make("comanip/CoManip-v0", overrides=["id=4",
                        f"intent.checkpoint={intent_checkpoint}"])  # fmt: skip
     yield e
     e.close()
@@ -47,3 +47,29 @@ def test_stable_baselines3_dqn_runs_on_it(env):
     model.learn(total_timesteps=300)
     action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
     assert env.action_space.contains(int(action))
+
+
+def _episode(env, action: int) -> tuple[float, list[float]]:
+    env.reset(seed=3)
+    total, gains, done = 0.0, [], False
+    while not done:
+        _, r, terminated, truncated, info = env.step(action)
+        total, done = total + r, terminated or truncated
+        gains.append(info["G_H"])
+    return total, gains
+
+
+def test_actions_act_by_default(env):
+    """The adapter's default controller is adaptive: different actions, different episodes."""
+    r0, g0 = _episode(env, 0)
+    r4, g4 = _episode(env, 4)
+    assert env.unwrapped.cfg.agent.kind == "ann"
+    assert g0 != g4 and r0 != r4
+
+
+def test_a_fixed_agent_is_refused_since_it_would_ignore_the_actions(intent_checkpoint):
+    from comanip.config import ConfigError
+
+    with pytest.raises(ConfigError, match="pins G_H"):
+        gymnasium.make("comanip/CoManip-v0", overrides=["agent=fixed_nom",
+                       f"intent.checkpoint={intent_checkpoint}"])  # fmt: skip
