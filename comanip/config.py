@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
+from importlib.util import find_spec
 from pathlib import Path
 from typing import Any
 
@@ -516,6 +517,9 @@ class LoggerConfig:
     def validate(self) -> None:
         kinds = ("csv", "wandb", "tensorboard", "none")
         _check(self.kind in kinds, "kind", f"one of {kinds}, got '{self.kind}'")
+        _check(self.kind != "tensorboard" or find_spec("tensorboard") is not None, "kind",
+               "logger=tensorboard needs the tensorboard extra: pip install -e \".[tensorboard]\" "
+               "(or pip install tensorboard)")  # fmt: skip
         _check(self.mode in ("auto", "online", "offline"), "mode", "auto|online|offline")
 
 

@@ -19,7 +19,7 @@ def wandb_mode(mode: str) -> str:
 
 
 def make_logger(cfg: DictConfig, run_dir: Path, exp_name: str):
-    """A TorchRL logger writing under ``run_dir`` (None for ``logger=none``)."""
+    """A TorchRL logger writing under ``run_dir/logs`` (None for ``logger=none``)."""
     kind = cfg.logger.kind
     run_dir = Path(run_dir)
     if kind == "none":
@@ -31,14 +31,14 @@ def make_logger(cfg: DictConfig, run_dir: Path, exp_name: str):
     if kind == "tensorboard":
         from torchrl.record.loggers import TensorboardLogger
 
-        return TensorboardLogger(exp_name=exp_name, log_dir=str(run_dir / "tensorboard"))
+        return TensorboardLogger(exp_name=exp_name, log_dir=str(run_dir / "logs"))
     if kind == "wandb":
         from torchrl.record.loggers import WandbLogger
 
         mode = wandb_mode(cfg.logger.mode)
         return WandbLogger(
             exp_name=exp_name,
-            save_dir=str(run_dir),
+            save_dir=str(run_dir / "logs"),
             project=cfg.logger.project,
             offline=mode == "offline",
         )

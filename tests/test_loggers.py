@@ -1,0 +1,36 @@
+"""Every logger writes under the run's ``logs/``; a missing tensorboard is one line, before
+any work."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+import comanip
+from comanip.config import ConfigError
+
+
+def test_tensorboard_without_the_extra_is_refused_at_composition(monkeypatch):
+    import comanip.config as config
+
+    real = config.find_spec
+    monkeypatch.setattr(config, "find_spec", lambda name: None if name == "tensorboard"
+                        else real(name))  # fmt: skip
+    with pytest.raises(ConfigError, match=r"logger.kind: .*pip install -e \".\[tensorboard\]\""):
+        comanip.compose(["logger=tensorboard"])
+
+
+def test_tensorboard_writes_event_files_under_logs(tmp_path):
+    pytest.importorskip("tensorboard")
+    out = subprocess.run(
+        [sys.executable, "-m", "comanip.evaluate", "agent=fixed_nom", "human=parametric", "id=4",
+         "eval.episodes=4", "eval.traces=false", "reward.scalers=none", "logger=tensorboard",
+         f"hydra.run.dir={tmp_path / 'run'}"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr[-3000:]
+    events = list((tmp_path / "run" / "logs").rglob("events.out.tfevents.*"))
+    assert events and all(e.stat().st_size > 0 for e in events)
+    assert not (tmp_path / "run" / "tensorboard").exists()
