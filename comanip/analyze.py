@@ -17,7 +17,7 @@ from comanip import CONF_PATH
 from comanip.config import validate
 from comanip.episodes.analysis import analyze_store, summary_markdown
 from comanip.stages.resolve import resolve_store
-from comanip.utils import atomic_write, run_command, seed_everything, write_json
+from comanip.utils import atomic_write, entry, run_command, seed_everything, write_json
 
 log = logging.getLogger(__name__)
 
@@ -41,4 +41,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    entry(main)

@@ -21,7 +21,7 @@ from comanip import CONF_PATH
 from comanip.artifacts.store import TrialStore, export_csv
 from comanip.config import validate
 from comanip.stages.collect import build_store, store_path
-from comanip.utils import run_command, seed_everything, write_json
+from comanip.utils import entry, run_command, seed_everything, write_json
 
 log = logging.getLogger(__name__)
 
@@ -83,4 +83,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    entry(main)

@@ -18,7 +18,7 @@ from comanip.config import validate
 from comanip.episodes.rollout import evaluate_config, format_table, write_outputs
 from comanip.loggers import close_logger, log_row, make_logger
 from comanip.stages.resolve import prepare
-from comanip.utils import run_command, seed_everything
+from comanip.utils import entry, run_command, seed_everything
 
 log = logging.getLogger(__name__)
 
@@ -67,4 +67,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    entry(main)

@@ -13,7 +13,7 @@ from comanip import CONF_PATH
 from comanip.stages.fit_human import heldout_config, with_cvae
 from comanip.stages.fit_human import run as report
 from comanip.stages.resolve import prepare
-from comanip.utils import run_command
+from comanip.utils import entry, run_command
 
 __all__ = ["main", "run"]
 
@@ -32,4 +32,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    entry(main)

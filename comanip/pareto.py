@@ -12,7 +12,7 @@ from omegaconf import DictConfig
 from comanip import CONF_PATH
 from comanip.stages.pareto import run as analyse
 from comanip.stages.resolve import prepare
-from comanip.utils import run_command
+from comanip.utils import entry, run_command
 
 __all__ = ["main", "run"]
 
@@ -28,4 +28,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    entry(main)

@@ -9,7 +9,7 @@ from omegaconf import DictConfig
 
 from comanip import CONF_PATH
 from comanip.reporting.sweep import run
-from comanip.utils import run_command
+from comanip.utils import entry, run_command
 
 __all__ = ["main", "run"]
 
@@ -20,4 +20,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    entry(main)

@@ -13,7 +13,7 @@ from comanip import CONF_PATH
 from comanip.stages.resolve import prepare
 from comanip.stages.train import require_learning_agent
 from comanip.stages.train import run as train
-from comanip.utils import run_command
+from comanip.utils import entry, run_command
 
 __all__ = ["main", "run"]
 
@@ -30,4 +30,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    entry(main)

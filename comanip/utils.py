@@ -8,6 +8,7 @@ import os
 import random
 import re
 import shutil
+import signal
 import sys
 import tempfile
 from collections.abc import Callable
@@ -146,6 +147,29 @@ def run_command(run: Callable[..., Any], cfg) -> Any:
         fail(str(err))
     except OSError as err:
         fail(describe_os_error(err))
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (a batch scheduler's pre-emption): handled wherever Ctrl-C is (the robot is
+    stopped, training saves its state), then exit status 143."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise Terminated("terminated")
+
+
+def entry(main: Callable[[], Any]) -> None:
+    """``python -m comanip.<command>``: Ctrl-C and SIGTERM end in one line (what was saved,
+    how to resume) and exit status 130 / 143, wherever they arrive (Hydra's config loading
+    included), never in a traceback."""
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        main()
+    except KeyboardInterrupt as stop:
+        said = str(stop.args[0]) if stop.args else ""
+        default = "terminated" if isinstance(stop, Terminated) else "interrupted"
+        print(f"comanip: {said if said and said != default else default}", file=sys.stderr)
+        sys.exit(143 if isinstance(stop, Terminated) else 130)
 
 
 def fail(message: str) -> None:

@@ -338,8 +338,8 @@ def control_loop(ctrl: Controller, robot, sensor, dt: float, duration: float,
                 deadline = time.perf_counter()  # do not try to catch up
             else:
                 _sleep_until(deadline)
-    except KeyboardInterrupt:
-        stop_reason = "interrupted"
+    except KeyboardInterrupt as stop:  # Ctrl-C, or SIGTERM (comanip.utils.Terminated)
+        stop_reason = str(stop) or "interrupted"
     finally:
         robot.stop()
         gc.enable()

@@ -219,44 +219,53 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     tick = time.perf_counter()
     explore[1].eps.fill_(epsilon(cfg, counters.episodes))
 
-    for batch in collector:
-        env_time += time.perf_counter() - tick
-        counters.batches += 1
-        counters.frames += batch.numel()
-        if counters.batches == 1 and t.resume == "none":  # statistics of a random-policy batch
-            fit_obs_norm(policy, batch["obs"])
-            sync_buffers(loss)
-        done = batch["next", "done"].squeeze(-1)
-        finished = batch["next"][done]
-        counters.episodes += len(finished)
-        for _ in range(len(finished)):
-            target.step()
-        explore[1].eps.fill_(epsilon(cfg, counters.episodes))
-        buffer.extend(batch.reshape(-1).select(*BUFFER_KEYS))
+    try:
+        for batch in collector:
+            env_time += time.perf_counter() - tick
+            counters.batches += 1
+            counters.frames += batch.numel()
+            if counters.batches == 1 and t.resume == "none":  # statistics of a random-policy batch
+                fit_obs_norm(policy, batch["obs"])
+                sync_buffers(loss)
+            done = batch["next", "done"].squeeze(-1)
+            finished = batch["next"][done]
+            counters.episodes += len(finished)
+            for _ in range(len(finished)):
+                target.step()
+            explore[1].eps.fill_(epsilon(cfg, counters.episodes))
+            buffer.extend(batch.reshape(-1).select(*BUFFER_KEYS))
 
-        tick = time.perf_counter()
-        losses, qs = gradient_steps(cfg, policy, loss, optim, buffer, counters)
-        update_time += time.perf_counter() - tick
+            tick = time.perf_counter()
+            losses, qs = gradient_steps(cfg, policy, loss, optim, buffer, counters)
+            update_time += time.perf_counter() - tick
 
-        row = progress_row(cfg, counters, float(explore[1].eps), env_time, update_time, losses,
-                           qs, finished)  # fmt: skip
-        log_row(logger, "train", row, step=counters.episodes)
-        bar.update(counters.episodes - bar.n)
-        bar.set_postfix(ret=f"{row.get('episode_return', float('nan')):.2f}",
-                        eps=f"{row['epsilon']:.2f}")  # fmt: skip
+            row = progress_row(cfg, counters, float(explore[1].eps), env_time, update_time, losses,
+                               qs, finished)  # fmt: skip
+            log_row(logger, "train", row, step=counters.episodes)
+            bar.update(counters.episodes - bar.n)
+            bar.set_postfix(ret=f"{row.get('episode_return', float('nan')):.2f}",
+                            eps=f"{row['epsilon']:.2f}")  # fmt: skip
 
-        last = counters.episodes >= int(a.episodes)
-        if t.eval_every and counters.batches % int(t.eval_every) == 0 and not last:
-            seed = int(cfg.seed) + int(t.eval_seed_offset)
-            per = evaluate_policy(cfg, policy, int(t.eval_episodes), seed)
-            log_row(logger, "eval", summary(per), step=counters.episodes)
-            policy.train()
-        if t.checkpoint_every and counters.batches % int(t.checkpoint_every) == 0 and not last:
-            save_training(ckpt_dir / "last.pt", cfg, policy, loss, target, optim, buffer,
-                          counters, env)  # fmt: skip
-        if last:
-            break
-        tick = time.perf_counter()
+            last = counters.episodes >= int(a.episodes)
+            if t.eval_every and counters.batches % int(t.eval_every) == 0 and not last:
+                seed = int(cfg.seed) + int(t.eval_seed_offset)
+                per = evaluate_policy(cfg, policy, int(t.eval_episodes), seed)
+                log_row(logger, "eval", summary(per), step=counters.episodes)
+                policy.train()
+            if t.checkpoint_every and counters.batches % int(t.checkpoint_every) == 0 and not last:
+                save_training(ckpt_dir / "last.pt", cfg, policy, loss, target, optim, buffer,
+                              counters, env)  # fmt: skip
+            if last:
+                break
+            tick = time.perf_counter()
+    except KeyboardInterrupt as stop:  # Ctrl-C, or SIGTERM (a scheduler's pre-emption)
+        collector.shutdown()
+        bar.close()
+        path = save_training(ckpt_dir / "last.pt", cfg, policy, loss, target, optim, buffer,
+                             counters, env)  # fmt: skip
+        stop.args = (f"interrupted at {counters.episodes} episodes; last checkpoint {path}; "
+                     f"resume with train.resume={path}",)  # fmt: skip
+        raise
     collector.shutdown()
     bar.close()
     wall = time.perf_counter() - start

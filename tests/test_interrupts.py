@@ -1,0 +1,78 @@
+"""Ctrl-C and SIGTERM: one line, exit status 130 / 143, a training run's state saved and
+resumable, no traceback."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from comanip.artifacts.checkpoints import load_checkpoint
+
+TRAIN = ["agent=ddqn", "human=parametric", "id=4", "agent.envs=4", "agent.batch_size=32",
+         "agent.memory=2000", "agent.hidden=[16,16]", "agent.updates_per_batch=4",
+         "agent.warmup_frames=64", "agent.episodes=100000", "train.eval_every=0",
+         "train.checkpoint_every=0", "train.final_eval_episodes=4", "reward.scalers=none",
+         "intent=none", "logger=csv"]  # fmt: skip
+
+
+def _start(run: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "comanip.train", *TRAIN, *extra,
+                             f"hydra.run.dir={run}"], text=True, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)  # fmt: skip
+
+
+def _wait_for_training(run: Path, proc: subprocess.Popen, timeout: float = 180) -> None:
+    deadline = time.time() + timeout
+    while not list((run / "logs").rglob("*episodes*")):  # a first batch has been logged
+        assert proc.poll() is None, proc.communicate()[1][-3000:]
+        assert time.time() < deadline, "training did not start"
+        time.sleep(0.2)
+    time.sleep(0.5)
+
+
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_training_interrupted_saves_its_state_in_one_line(tmp_path, sig, code):
+    run = tmp_path / "run"
+    proc = _start(run)
+    _wait_for_training(run, proc)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    lines = [line for line in err.strip().splitlines() if line.strip()]
+    assert proc.returncode == code, err[-3000:]
+    assert "Traceback" not in err and len(lines) == 1, err[-3000:]
+    last = run / "checkpoints" / "last.pt"
+    assert f"last checkpoint {last}; resume with train.resume={last}" in lines[0]
+    state, _ = load_checkpoint(last, "agent")
+    episodes = int(state["counters"]["episodes"])
+    assert episodes > 0
+    # it resumes from there (and stops at the budget it is now given)
+    done = subprocess.run([sys.executable, "-m", "comanip.train", *TRAIN,
+                           f"agent.episodes={episodes + 4}", f"train.resume={last}",
+                           f"hydra.run.dir={tmp_path / 'resumed'}"],
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert f"resumed {last} at {episodes} episodes" in done.stdout
+
+
+@pytest.mark.parametrize(("sig", "code", "line"), [(signal.SIGINT, 130, "comanip: interrupted"),
+                                                   (signal.SIGTERM, 143, "comanip: terminated")])
+def test_any_command_interrupted_is_one_line(tmp_path, sig, code, line):
+    run = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "comanip.evaluate", "agent=fixed_nom",
+                             "human=parametric", "reward.scalers=none", "eval.episodes=50000",
+                             f"hydra.run.dir={run}"], text=True, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)  # fmt: skip
+    deadline = time.time() + 120
+    while not run.exists():  # Hydra has composed the config and made the run dir
+        assert proc.poll() is None and time.time() < deadline, proc.communicate()[1][-3000:]
+        time.sleep(0.05)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == code, err[-3000:]
+    assert [x for x in err.strip().splitlines() if x.strip()] == [line], err[-3000:]
+    assert not (run / "metrics.json").exists()  # nothing half-written
