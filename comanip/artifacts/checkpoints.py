@@ -141,6 +141,17 @@ def check_matches(kind: str, manifest: dict, expected: dict[str, Any]) -> None:
         raise CheckpointError(f"{kind} checkpoint was made for another model: " + "; ".join(diffs))
 
 
+def check_given(value: str, key: str) -> None:
+    """An explicit checkpoint path that cannot be one (missing, empty) fails at once, before a
+    command builds anything else."""
+    path = Path(value)
+    if not path.is_file():
+        raise CheckpointError(f"{key}: no file at {path}")
+    if path.stat().st_size == 0:
+        raise CheckpointError(f"{key}: {path} cannot be read (an empty file); delete it or give "
+                              "another path")  # fmt: skip
+
+
 def resolved(value: str, key: str) -> Path:
     """The path a config names for an artifact; ``auto`` must have been resolved at the top (by
     the command, or :func:`comanip.prepare`): constructors never fit or collect."""

@@ -19,6 +19,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf, open_dict
 
+from comanip.artifacts.checkpoints import check_given
 from comanip.artifacts.keys import USE, digest, section_key
 from comanip.artifacts.scalers import make_reward
 from comanip.artifacts.store import DataError, TrialStore
@@ -39,6 +40,7 @@ def prepare(cfg: DictConfig, *, skip: tuple[str, ...] = (), store: bool = False,
     when an artifact is fitted on it, or with ``store=True`` (a command that reads it). The
     config is validated first, so a bad value fails before anything is built."""
     validate(cfg)
+    _check_given_paths(cfg, skip)
     out = cfg.copy()
     found: list[TrialStore] = []
 
@@ -64,6 +66,16 @@ def prepare(cfg: DictConfig, *, skip: tuple[str, ...] = (), store: bool = False,
         if out.agent.kind == "ddqn" and _wants(out.agent.checkpoint, "agent", skip):
             out.agent.checkpoint = str(resolve_agent_checkpoint(out, say=say))
     return out
+
+
+def _check_given_paths(cfg: DictConfig, skip: tuple[str, ...]) -> None:
+    uses = {"intent.checkpoint": cfg.intent.kind == "ann" and "intent" not in skip,
+            "human.checkpoint": cfg.human.kind == "cvae" and "human" not in skip,
+            "agent.checkpoint": cfg.agent.kind == "ddqn" and "agent" not in skip}  # fmt: skip
+    for key, used in uses.items():
+        value = str(OmegaConf.select(cfg, key))
+        if used and value not in ("auto", "none", ""):
+            check_given(value, key)
 
 
 def _wants(value, name: str, skip: tuple[str, ...]) -> bool:
