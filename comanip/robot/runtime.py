@@ -222,7 +222,7 @@ class Controller:
     @classmethod
     def from_export(cls, path: str | Path, expect: dict | None = None) -> Controller:
         """Load an export (NumPy only, no pickle). ``expect``: a spec built from the config
-        the robot runs under (``runtime_build.reference_spec``); the export's plant must be
+        the robot runs under (``comanip.robot.export.reference_spec``); the export's plant must be
         that plant and its shield no looser than that config's."""
         path = Path(path)
         try:
