@@ -14,7 +14,7 @@ NOMINAL = 2  # index of the multiplier 1.0
 def env_rate(cfg, n: int, steps: int) -> float:
     """Env ticks per second at batch ``n`` over ``steps`` decisions (after one warm-up step),
     episodes resetting as they end."""
-    env = comanip.make_env(cfg, batch_size=n)
+    env = comanip.make_env(cfg, batch_size=n, prepare=True)
     td = env.reset()
     action = torch.full((n,), NOMINAL)
     _, td = env.step_and_maybe_reset(td.set("action", action))

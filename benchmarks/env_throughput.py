@@ -23,7 +23,7 @@ NOMINAL = 2  # index of the multiplier 1.0
 
 def batched_rate(cfg, n: int, seconds: float) -> float:
     """Ticks per second of the batched env (episodes auto-reset when they end)."""
-    env = comanip.make_env(cfg, batch_size=n)
+    env = comanip.make_env(cfg, batch_size=n, prepare=True)
     td = env.reset()
     action = torch.full((n,), NOMINAL)
     ticks, start = 0, time.perf_counter()
@@ -35,7 +35,7 @@ def batched_rate(cfg, n: int, seconds: float) -> float:
 
 def loop_rate(cfg, seconds: float) -> float:
     """Ticks per second of the same model run one episode at a time, tick by tick in Python."""
-    env = comanip.make_env(cfg, batch_size=1)
+    env = comanip.make_env(cfg, batch_size=1, prepare=True)
     active = torch.ones(1, dtype=torch.bool)
     ticks, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:

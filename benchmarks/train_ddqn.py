@@ -22,7 +22,7 @@ from comanip.stages.train import run
 def main() -> None:
     cfg = comanip.compose(["agent=ddqn", "id=6", "logger=none", *sys.argv[1:]])
     start = time.perf_counter()
-    comanip.make_env(cfg, batch_size=1)  # builds and caches whatever is missing
+    cfg = comanip.prepare(cfg)  # builds and caches whatever is missing
     prerequisites = time.perf_counter() - start
     with tempfile.TemporaryDirectory() as tmp:
         result = run(cfg, Path(tmp))
