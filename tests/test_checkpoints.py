@@ -239,3 +239,15 @@ def test_early_stopping_keeps_the_best_weights_and_stops_after_patience():
     stopper.restore(net)
     assert float(net.weight.detach()) == 4.0  # the epoch of loss 0.5
     assert not any(EarlyStopping(0).step(x, net) for x in [1.0, 2.0, 3.0, 4.0])  # 0: never
+
+
+def test_written_files_follow_the_users_umask(tmp_path):
+    old = os.umask(0o022)
+    try:
+        path = save_checkpoint(tmp_path / "a.pt", "agent", STATE, {"config": {}})
+        assert path.stat().st_mode & 0o777 == 0o644  # not mkstemp's 0600
+        os.umask(0o077)
+        path = save_checkpoint(tmp_path / "b.pt", "agent", STATE, {"config": {}})
+        assert path.stat().st_mode & 0o777 == 0o600
+    finally:
+        os.umask(old)
