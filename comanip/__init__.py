@@ -36,8 +36,10 @@ def compose(overrides: list[str] | None = None, *, check: bool = True) -> DictCo
     from hydra import initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
+    from comanip import components
     from comanip.config import validate
 
+    components.load()
     if GlobalHydra.instance().is_initialized():  # inside one of our commands: same configs
         cfg = hydra_compose(config_name="config", overrides=list(overrides or []))
     else:

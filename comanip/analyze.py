@@ -13,11 +13,13 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
-from comanip import CONF_PATH
+from comanip import CONF_PATH, components
 from comanip.config import validate
-from comanip.episodes.analysis import analyze_store, summary_markdown
+from comanip.reporting.analysis import analyze_store, summary_markdown
 from comanip.stages.resolve import resolve_store
 from comanip.utils import atomic_write, entry, run_command, seed_everything, write_json
+
+components.load()  # every schema registered before Hydra composes
 
 log = logging.getLogger(__name__)
 

@@ -17,11 +17,13 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
-from comanip import CONF_PATH
+from comanip import CONF_PATH, components
 from comanip.artifacts.store import TrialStore, export_csv
-from comanip.config import validate
+from comanip.config import component, validate
 from comanip.stages.collect import build_store, store_path
 from comanip.utils import entry, run_command, seed_everything, write_json
+
+components.load()  # every schema registered before Hydra composes
 
 log = logging.getLogger(__name__)
 
@@ -30,7 +32,7 @@ def run(cfg: DictConfig, run_dir: Path | None = None) -> TrialStore:
     validate(cfg)
     seed_everything(int(cfg.seed))
     path = store_path(cfg)
-    if cfg.source.kind == "store":
+    if component(cfg, "source").reads_store:
         store = TrialStore.load(path)
     elif cfg.data.store == "auto" and path.exists():
         log.info("trial store for this config is already in the cache: %s", path)

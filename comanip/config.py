@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
-from importlib.util import find_spec
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +19,7 @@ from omegaconf import MISSING, DictConfig, OmegaConf
 from comanip.errors import UserError
 
 FITTS_IDS = (4, 6)
+CONTROLLERS = ("fixed_min", "fixed_nom", "fixed_max", "ann", "ddqn")  # the five compared
 # field metadata read by comanip.artifacts.keys: what a field changes (default: the fitted artifact)
 NOT_IN_KEY = {"key": "none"}  # no artifact: a location, a switch of the console
 USE_ONLY = {"key": "use"}  # not the fitted model of its section, but what is built with it
@@ -136,106 +136,6 @@ class PanelConfig:
         )  # fmt: skip
 
 
-# --------------------------------------------------------------------------- human
-@dataclass
-class ParametricHumanConfig:
-    """The synthetic person (docs/models.md); its parameters come from ``panel``."""
-
-    kind: str = "parametric"
-
-    def validate(self) -> None:
-        _check(self.kind == "parametric", "kind", "must be 'parametric' for this schema")
-
-
-@dataclass
-class CVAEHumanConfig:
-    """The learned person (thesis section 2.4): C-VAE with a conv encoder and LSTM decoder."""
-
-    kind: str = field(default="cvae", metadata=NOT_IN_KEY)
-    # auto: the cache (fitted on demand on the fixed-gain trials)
-    checkpoint: str = field(default="auto", metadata=NOT_IN_KEY)
-    window: int = 40  # ticks of (F_h, v, G_H, d2t) the encoder reads
-    channels: list[int] = field(default_factory=lambda: [8, 16])  # 1-D conv layers, stride 2
-    kernel: int = 5
-    latent: int = 8
-    hidden: int = 32  # LSTM
-    condition_on_id: bool = True  # the decoder also sees the task's ID (besides d2t)
-    condition_on_gain: bool = True  # ... and the gain G_H it last felt
-    kl_weight: float = 0.01  # on normalized force; 1 (Eq. 2.8 read literally) collapses z
-    force_input_noise: float = 0.5  # sd added to the encoder's force channel in training
-    slow_weight: float = 1.0  # loss weight of ticks with |v| < 0.03 m/s (parking) vs moving
-    # closed-loop fine-tuning after teacher forcing: the person drives the plant itself
-    rollout_epochs: int = 10
-    rollout_batch: int = 64
-    rollout_lr: float = 0.0005
-    rollout_hold: float = 1.0  # s after a trial's end the cart must stay where it parked
-    rollout_force_weight: float = 0.3  # force error vs position error in the rollout loss
-    rollout_velocity_weight: float = 1.0  # velocity error (per 0.1 m/s) vs position error
-    # latent noise far from the target, in latent standard units. 0.2 is calibrated: the
-    # spread of F_ave across simulated episodes of one condition matches the spread across
-    # one subject's trials (README); 1 (the prior's scale) drives the decoder off its
-    # posterior and it under-pushes at low gains
-    xi_0: float = field(default=0.2, metadata=USE_ONLY)
-    # m: the noise shrinks as exp(-|d2t| / lambda) near the target
-    xi_lambda: float = field(default=0.05, metadata=USE_ONLY)
-    # N, a physical bound on what the model may output
-    force_limit: float = field(default=150.0, metadata=USE_ONLY)
-    lr: float = 0.001
-    batch: int = 64  # trials per gradient step
-    epochs: int = 25
-    patience: int = 20
-    train_fraction: float = 0.8  # by trial; the rest is the validation set
-    fit_seed: int = 0
-
-    def validate(self) -> None:
-        _check(self.kind == "cvae", "kind", "must be 'cvae' for this schema")
-        _check(self.window >= 8, "window", "must be >= 8")
-        _check(len(self.channels) >= 1 and min(self.channels) >= 1, "channels", "sizes >= 1")
-        _positive(self, "kernel", "latent", "hidden", "lr", "batch", "epochs", "force_limit")
-        _check(self.kl_weight >= 0, "kl_weight", "must be >= 0")
-        _check(self.force_input_noise >= 0, "force_input_noise", "must be >= 0")
-        _check(self.rollout_epochs >= 0, "rollout_epochs", "must be >= 0")
-        _positive(self, "rollout_batch", "rollout_lr")
-        _check(self.xi_0 >= 0, "xi_0", "must be >= 0")
-        _positive(self, "xi_lambda")
-        _check(0 < self.train_fraction < 1, "train_fraction", "must be in (0, 1)")
-
-
-# --------------------------------------------------------------------------- intent
-@dataclass
-class IntentConfig:
-    """The intent estimator (thesis Table 3.1) and how it is labelled and fitted."""
-
-    # none: K_HII = 0 (the schedule then holds G_nom); ann: the MLP
-    kind: str = field(default="none", metadata=NOT_IN_KEY)
-    window: int = 40  # ticks of (v, F_h) the estimator reads
-    # auto: the cache (fitted on demand); or a path
-    checkpoint: str = field(default="auto", metadata=NOT_IN_KEY)
-    # labels (thesis section 3.2)
-    threshold: float = 0.015  # m/s: moving once v exceeds it
-    peak_smoothing: float = 0.1  # s moving average on F_h before finding its peak
-    # network and fit (Table 3.1)
-    hidden: list[int] = field(default_factory=lambda: [50, 50, 50, 50, 50])
-    leaky_slope: float = 0.01
-    l2: float = 0.001  # on the weights, as a Keras kernel regularizer: l2 * sum(w^2)
-    lr: float = 0.001
-    batch: int = 1000
-    epochs: int = 1000
-    patience: int = 20  # early stopping on validation loss; 0 = off
-    fit_seed: int = 0
-
-    def validate(self) -> None:
-        kinds = ("none", "ann")
-        _check(self.kind in kinds, "kind", f"unknown intent estimator '{self.kind}', use {kinds}")
-        _check(self.window >= 1, "window", "must be >= 1")
-        _check(self.threshold > 0, "threshold", "must be > 0")
-        _check(self.peak_smoothing >= 0, "peak_smoothing", "must be >= 0")
-        _check(len(self.hidden) >= 1 and min(self.hidden) >= 1, "hidden", "layer sizes >= 1")
-        _check(self.l2 >= 0, "l2", "must be >= 0")
-        _positive(self, "lr", "batch", "epochs")
-        _check(self.patience >= 0, "patience", "must be >= 0")
-
-
 @dataclass
 class SplitConfig:
     """How fit_intent (and fit_human) hold data out: by trial (75/25) or one subject out."""
@@ -339,76 +239,6 @@ class RewardConfig:
         _check(self.time_cost >= 0, "time_cost", f"must be >= 0, got {self.time_cost}")
 
 
-# --------------------------------------------------------------------------- agent
-@dataclass
-class FixedAgentConfig:
-    """A fixed admittance scaling: G_H pinned at G_min, G_nom or G_max."""
-
-    kind: str = "fixed"
-    gain: str = "nom"  # min | nom | max
-    checkpoint: str = "none"
-
-    def validate(self) -> None:
-        _check(self.kind == "fixed", "kind", "must be 'fixed' for this schema")
-        _check(self.gain in CONDITIONS, "gain", f"min|nom|max, got '{self.gain}'")
-
-
-@dataclass
-class AnnAgentConfig:
-    """ANN-only: the intent-driven schedule with the multiplier always 1 (no learning)."""
-
-    kind: str = "ann"
-    checkpoint: str = "none"
-
-    def validate(self) -> None:
-        _check(self.kind == "ann", "kind", "must be 'ann' for this schema")
-
-
-@dataclass
-class DDQNAgentConfig:
-    """ANN + DDQN (thesis Table 3.2): a Double DQN picks K_HII's multiplier every decision.
-
-    Thesis values are per episode of a sequential trainer; with ``envs`` episodes simulated at
-    once the translation is: epsilon decays once per finished episode (eps_init decay^k, floor
-    eps_end), and the target network syncs after every ``target_sync_episodes`` finished
-    episodes (TorchRL's HardUpdate, stepped once per finished episode).
-    """
-
-    kind: str = "ddqn"
-    # a trained agent (train's checkpoints/final.pt) for evaluate
-    checkpoint: str = field(default="none", metadata=NOT_IN_KEY)
-    episodes: int = 21000
-    batch_size: int = 512
-    memory: int = 50000  # replay buffer, transitions
-    lr: float = 0.01
-    gamma: float = 0.9
-    target_sync_episodes: int = 30
-    eps_init: float = 1.0
-    eps_decay: float = 0.92  # per finished episode
-    eps_end: float = 0.1
-    hidden: list[int] = field(default_factory=lambda: [200, 500, 200, 100])
-    # how the batched collector realizes it (not in the thesis)
-    envs: int = 128  # episodes simulated at once
-    steps_per_batch: int = 0  # decisions per slot per collector batch; 0: the longest episode
-    updates_per_batch: int = 256  # gradient steps after each collector batch
-    warmup_frames: int = 2048  # transitions in the buffer before the first update
-    grad_clip: float = 10.0  # max gradient norm
-
-    def validate(self) -> None:
-        _check(self.kind == "ddqn", "kind", "must be 'ddqn' for this schema")
-        _positive(self, "episodes", "batch_size", "memory", "lr", "target_sync_episodes", "envs",
-                  "grad_clip")  # fmt: skip
-        _check(self.steps_per_batch >= 0, "steps_per_batch", "must be >= 0 (0: automatic)")
-        _check(0.0 <= self.gamma < 1.0, "gamma", f"must be in [0, 1), got {self.gamma}")
-        _check(0.0 < self.eps_decay <= 1.0, "eps_decay", "must be in (0, 1]")
-        _check(0.0 <= self.eps_end <= self.eps_init <= 1.0, "eps_end",
-               "needs 0 <= eps_end <= eps_init <= 1")  # fmt: skip
-        _check(len(self.hidden) >= 1 and min(self.hidden) >= 1, "hidden", "layer sizes >= 1")
-        _check(self.updates_per_batch >= 0, "updates_per_batch", "must be >= 0")
-        _check(self.warmup_frames >= 0, "warmup_frames", "must be >= 0")
-        _check(self.batch_size <= self.memory, "batch_size", "must be <= memory")
-
-
 # --------------------------------------------------------------------------- train
 @dataclass
 class TrainConfig:
@@ -492,9 +322,8 @@ class EvalConfig:
         _check(self.episodes >= 1, "episodes", f"must be >= 1, got {self.episodes}")
         _check(self.batch >= 1, "batch", "must be >= 1")
         _check(0 < self.confidence < 1, "confidence", "must be in (0, 1)")
-        known = ("fixed_min", "fixed_nom", "fixed_max", "ann", "ddqn")
         for c in self.controllers:
-            _check(c in known, "controllers", f"unknown controller '{c}', use {known}")
+            _check(c in CONTROLLERS, "controllers", f"unknown controller '{c}', use {CONTROLLERS}")
         for i in self.ids:
             _check(i in FITTS_IDS, "ids", f"unknown id {i}, use {FITTS_IDS}")
         for h in self.humans:
@@ -504,23 +333,6 @@ class EvalConfig:
             _check(f >= 0, "fault_levels", "must be >= 0")
         _check(len(self.train_seeds) >= 1, "train_seeds", "needs at least one seed")
         _check(self.bootstrap >= 100, "bootstrap", "must be >= 100")
-
-
-# --------------------------------------------------------------------------- logger
-@dataclass
-class LoggerConfig:
-    kind: str = "csv"  # csv | wandb | tensorboard | none
-    project: str = "comanip"
-    mode: str = "auto"  # wandb: auto = offline unless WANDB_API_KEY is set
-    api_key: str | None = None  # wandb key; moved into WANDB_API_KEY and redacted at start
-
-    def validate(self) -> None:
-        kinds = ("csv", "wandb", "tensorboard", "none")
-        _check(self.kind in kinds, "kind", f"one of {kinds}, got '{self.kind}'")
-        _check(self.kind != "tensorboard" or find_spec("tensorboard") is not None, "kind",
-               "logger=tensorboard needs the tensorboard extra: pip install -e \".[tensorboard]\" "
-               "(or pip install tensorboard)")  # fmt: skip
-        _check(self.mode in ("auto", "online", "offline"), "mode", "auto|online|offline")
 
 
 # --------------------------------------------------------------------------- paths
@@ -540,52 +352,6 @@ ALL_CONDITIONS = (*CONDITIONS, "adaptive")  # what a recorded trial may be
 
 
 @dataclass
-class SyntheticSourceConfig:
-    """The thesis protocol replayed on the synthetic panel: every subject does ``sessions``
-    sessions of conditions x ids x reps_per_session trials, randomized once per session (the
-    same order for every subject)."""
-
-    kind: str = "synthetic"
-    seed: int = 0  # the protocol's order and the trials' noise (the people: panel.seed)
-    sessions: int = 10
-    reps_per_session: int = 2
-    conditions: list[str] = field(default_factory=lambda: list(CONDITIONS))
-    ids: list[int] = field(default_factory=lambda: list(FITTS_IDS))
-
-    def validate(self) -> None:
-        _check(self.kind == "synthetic", "kind", "must be 'synthetic' for this schema")
-        _check(self.sessions >= 1, "sessions", "must be >= 1")
-        _check(self.reps_per_session >= 1, "reps_per_session", "must be >= 1")
-        for c in self.conditions:
-            _check(c in CONDITIONS, "conditions", f"unknown condition '{c}', use {CONDITIONS}")
-        for i in self.ids:
-            _check(i in FITTS_IDS, "ids", f"unknown id {i}, use {FITTS_IDS}")
-
-
-@dataclass
-class CsvSourceConfig:
-    """Recorded trials: DIR/manifest.csv plus one CSV per trial (layout in the README)."""
-
-    kind: str = "csv"
-    path: str = ""
-    allow_outside: bool = False  # read manifest entries outside the folder (absolute, ../)
-
-    def validate(self) -> None:
-        _check(self.kind == "csv", "kind", "must be 'csv' for this schema")
-        _check(bool(self.path), "path", "give the folder of the recorded trials: source.path=DIR")
-
-
-@dataclass
-class StoreSourceConfig:
-    """An existing trial store (``data.store``), e.g. to export it back to CSV."""
-
-    kind: str = "store"
-
-    def validate(self) -> None:
-        _check(self.kind == "store", "kind", "must be 'store' for this schema")
-
-
-@dataclass
 class DataConfig:
     store: str = "auto"  # auto: the artifact cache, keyed by the config that makes the store
     overwrite: bool = False  # replace an existing store at an explicit path
@@ -595,66 +361,6 @@ class DataConfig:
 
 
 # --------------------------------------------------------------------------- deploy
-@dataclass
-class SimRobotConfig:
-    """The simulator in wall-clock time (the configured person pushes the cart)."""
-
-    kind: str = "sim"
-    max_speed: float = 0.6  # m/s, as the UR driver's clamp
-
-    def validate(self) -> None:
-        _check(self.kind == "sim", "kind", "must be 'sim' for this schema")
-        _positive(self, "max_speed")
-
-
-@dataclass
-class URRobotConfig:
-    """A Universal Robots arm through ur_rtde (speedL along one base axis)."""
-
-    kind: str = "ur_rtde"
-    host: str = ""
-    axis: int = 0  # base-frame axis of the rail: 0 x, 1 y, 2 z
-    acceleration: float = 1.0  # m/s^2 for speedL
-    max_speed: float = 0.6  # m/s, below the robot's own limits
-
-    def validate(self) -> None:
-        _check(self.kind == "ur_rtde", "kind", "must be 'ur_rtde' for this schema")
-        _check(bool(self.host), "host", "give the robot's address: robot.host=192.168.1.10")
-        _check(self.axis in (0, 1, 2), "axis", "0, 1 or 2")
-        _positive(self, "acceleration", "max_speed")
-
-
-@dataclass
-class SimSensorConfig:
-    kind: str = "sim"
-    silent_after: float = 0.0  # s: the sensor stops answering (watchdog tests); 0 = never
-    # [[time s, value N], ...]: readings replaced at those times (nan, 1e6: a broken sensor)
-    glitches: list[list[float]] = field(default_factory=list)
-
-    def validate(self) -> None:
-        _check(self.kind == "sim", "kind", "must be 'sim' for this schema")
-        _check(self.silent_after >= 0, "silent_after", "must be >= 0")
-        for g in self.glitches:
-            _check(len(g) == 2 and g[0] >= 0, "glitches", "pairs [time s >= 0, value N]")
-
-
-@dataclass
-class NetFTSensorConfig:
-    """ATI Net F/T, RDT over UDP (port 49152)."""
-
-    kind: str = "netft"
-    host: str = ""
-    axis: int = 0  # Fx, Fy, Fz
-    counts_per_force: float = 1000000.0  # the sensor's calibration (see its web page)
-    sign: float = 1.0  # +1 if pushing the cart forward reads positive
-
-    def validate(self) -> None:
-        _check(self.kind == "netft", "kind", "must be 'netft' for this schema")
-        _check(bool(self.host), "host", "give the sensor's address: sensor.host=192.168.1.1")
-        _check(self.axis in (0, 1, 2), "axis", "0, 1 or 2")
-        _positive(self, "counts_per_force")
-
-
 @dataclass
 class DeployConfig:
     controller: str = "auto"  # a runtime export (.npz); auto: built from the checkpoints
@@ -687,8 +393,8 @@ class Config:
     plant: PlantConfig = MISSING
     task: TaskConfig = MISSING
     panel: PanelConfig = MISSING
-    human: Any = MISSING  # one schema per option (parametric, ...)
-    intent: IntentConfig = MISSING
+    human: Any = MISSING  # the components: one schema per option, beside its class
+    intent: Any = MISSING
     schedule: ScheduleConfig = MISSING
     env: EnvConfig = MISSING
     reward: RewardConfig = field(default_factory=RewardConfig)
@@ -702,7 +408,7 @@ class Config:
     sensor: Any = MISSING  # sim | netft
     deploy: DeployConfig = field(default_factory=DeployConfig)
     eval: EvalConfig = MISSING
-    logger: LoggerConfig = MISSING
+    logger: Any = MISSING
     paths: PathsConfig = MISSING
     data: DataConfig = field(default_factory=DataConfig)
     source: Any = MISSING  # one schema per option (synthetic, csv, store)
@@ -720,30 +426,48 @@ class Config:
                 raise ConfigError(f"{name}.{err.key}", str(err).split(": ", 1)[1]) from None
 
 
-# Registry: group -> option schema name -> dataclass (BenchMARL style). Tests walk it.
+# Registry: group -> option schema name -> dataclass (BenchMARL style). Tests walk it. The
+# components' schemas (human, intent, agent, logger, source, robot, sensor) live beside their
+# classes and enter it through @schema when comanip.components imports them.
 SCHEMAS: dict[str, dict[str, type]] = {
     "plant": {"plant": PlantConfig},
     "task": {"task": TaskConfig},
     "panel": {"panel": PanelConfig},
-    "human": {"parametric": ParametricHumanConfig, "cvae": CVAEHumanConfig},
-    "intent": {"intent": IntentConfig},
     "schedule": {"schedule": ScheduleConfig},
     "env": {"env": EnvConfig},
-    "agent": {"fixed": FixedAgentConfig, "ann": AnnAgentConfig, "ddqn": DDQNAgentConfig},
     "eval": {"eval": EvalConfig},
     "safety": {"safety": SafetyConfig},
     "faults": {"faults": FaultsConfig},
-    "robot": {"sim": SimRobotConfig, "ur_rtde": URRobotConfig},
-    "sensor": {"sim": SimSensorConfig, "netft": NetFTSensorConfig},
-    "logger": {"logger": LoggerConfig},
     "paths": {"paths": PathsConfig},
     "split": {"split": SplitConfig},
-    "source": {
-        "synthetic": SyntheticSourceConfig,
-        "csv": CsvSourceConfig,
-        "store": StoreSourceConfig,
-    },
 }
+COMPONENT_GROUPS = ("human", "intent", "agent", "logger", "source", "robot", "sensor")
+
+
+def schema(group: str, name: str):
+    """Class decorator: ``name`` becomes an option schema of ``group`` (``conf/<group>/*.yaml``
+    start from ``/schema/<group>/<name>@_here_``). A component's schema has ``build``."""
+
+    def register(cls: type) -> type:
+        SCHEMAS.setdefault(group, {})[name] = cls
+        ConfigStore.instance().store(group=f"schema/{group}", name=name, node=cls)
+        return cls
+
+    return register
+
+
+def schema_of(node: DictConfig, key: str = "") -> type:
+    """The dataclass a composed section was built from."""
+    cls = OmegaConf.get_type(node)
+    if cls is None or not hasattr(cls, "__dataclass_fields__"):
+        raise ConfigError(key or "config", "is not a typed section (compose it from a schema)")
+    return cls
+
+
+def component(cfg: DictConfig, section: str) -> Any:
+    """The checked schema object of a component section; ``.build(cfg, ...)`` makes the part."""
+    schema_of(cfg[section], section)
+    return OmegaConf.to_object(cfg[section])
 
 
 _UNIQUE: dict[str, str] = {}
@@ -783,7 +507,7 @@ def register_configs() -> None:
     OmegaConf.register_new_resolver("comanip.cache", user_cache_dir, replace=True)
     cs = ConfigStore.instance()
     cs.store(name="config_schema", node=Config)
-    for group, options in SCHEMAS.items():
+    for group, options in SCHEMAS.items():  # the components' own register when imported
         for name, schema in options.items():
             cs.store(group=f"schema/{group}", name=name, node=schema)
 

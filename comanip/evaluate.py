@@ -12,13 +12,15 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
-from comanip import CONF_PATH
+from comanip import CONF_PATH, components
 from comanip.agents.policies import controller_name
 from comanip.config import validate
 from comanip.episodes.rollout import evaluate_config, format_table, write_outputs
 from comanip.loggers import close_logger, log_row, make_logger
 from comanip.stages.resolve import prepare
 from comanip.utils import entry, run_command, seed_everything
+
+components.load()  # every schema registered before Hydra composes
 
 log = logging.getLogger(__name__)
 

@@ -9,11 +9,13 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
-from comanip import CONF_PATH
+from comanip import CONF_PATH, components
 from comanip.stages.fit_human import heldout_config, with_cvae
 from comanip.stages.fit_human import run as report
 from comanip.stages.resolve import prepare
 from comanip.utils import entry, run_command
+
+components.load()  # every schema registered before Hydra composes
 
 __all__ = ["main", "run"]
 

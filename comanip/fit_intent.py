@@ -9,10 +9,12 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
-from comanip import CONF_PATH
+from comanip import CONF_PATH, components
 from comanip.stages.fit_intent import run as fit
 from comanip.stages.resolve import prepare
 from comanip.utils import entry, run_command
+
+components.load()  # every schema registered before Hydra composes
 
 __all__ = ["main", "run"]
 

@@ -24,7 +24,8 @@ import torch
 from gymnasium import spaces
 
 import comanip
-from comanip.config import ConfigError
+from comanip.config import ConfigError, component
+from comanip.sim.observation import obs_size
 
 ENV_ID = "comanip/CoManip-v0"
 DEFAULT = ()
@@ -37,12 +38,12 @@ class CoManipGymEnv(gymnasium.Env):
     def __init__(self, overrides: list[str] | tuple[str, ...] = DEFAULT, cfg=None):
         super().__init__()
         self.cfg = cfg if cfg is not None else comanip.compose([ACTING, *overrides])
-        if self.cfg.agent.kind == "fixed":
+        if component(self.cfg, "agent").pinned_gain(self.cfg) is not None:
             raise ConfigError("agent", f"agent=fixed_{self.cfg.agent.gain} pins G_H: the "
                               "Gymnasium env's actions would do nothing; leave agent out (the "
                               "adaptive agent=ann is the default)")  # fmt: skip
         self._env = comanip.make_env(self.cfg, batch_size=1, prepare=True)
-        n_obs = int(self.cfg.env.obs_ticks) * 4
+        n_obs = obs_size(self.cfg)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(n_obs,), dtype=np.float32)
         self.action_space = spaces.Discrete(len(self.cfg.env.multipliers))
         self._td = None

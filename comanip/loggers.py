@@ -7,9 +7,13 @@ says otherwise, so a fresh machine without network never blocks on a login.
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
+from importlib.util import find_spec
 from pathlib import Path
 
 from omegaconf import DictConfig
+
+from comanip.config import _check, component, schema
 
 
 def wandb_mode(mode: str) -> str:
@@ -20,29 +24,7 @@ def wandb_mode(mode: str) -> str:
 
 def make_logger(cfg: DictConfig, run_dir: Path, exp_name: str):
     """A TorchRL logger writing under ``run_dir/logs`` (None for ``logger=none``)."""
-    kind = cfg.logger.kind
-    run_dir = Path(run_dir)
-    if kind == "none":
-        return None
-    if kind == "csv":
-        from torchrl.record.loggers import CSVLogger
-
-        return CSVLogger(exp_name=exp_name, log_dir=str(run_dir / "logs"))
-    if kind == "tensorboard":
-        from torchrl.record.loggers import TensorboardLogger
-
-        return TensorboardLogger(exp_name=exp_name, log_dir=str(run_dir / "logs"))
-    if kind == "wandb":
-        from torchrl.record.loggers import WandbLogger
-
-        mode = wandb_mode(cfg.logger.mode)
-        return WandbLogger(
-            exp_name=exp_name,
-            save_dir=str(run_dir / "logs"),
-            project=cfg.logger.project,
-            offline=mode == "offline",
-        )
-    raise ValueError(f"logger.kind: unknown logger '{kind}'")
+    return component(cfg, "logger").build(Path(run_dir) / "logs", exp_name)
 
 
 def log_row(logger, prefix: str, row: dict, step: int = 0) -> None:
@@ -58,3 +40,70 @@ def close_logger(logger) -> None:
     finish = getattr(experiment, "finish", None)
     if callable(finish):
         finish()
+
+
+# --------------------------------------------------------------------------- schemas
+@dataclass
+class LoggerConfig:
+    """What every logger option has: the run's name in the tracker."""
+
+    kind: str = "csv"
+    project: str = "comanip"
+
+    def validate(self) -> None:
+        _check(self.kind == type(self).kind, "kind", f"must be '{type(self).kind}' for this schema")
+
+
+@schema("logger", "csv")
+@dataclass
+class CSVLoggerConfig(LoggerConfig):
+    kind: str = "csv"
+
+    def build(self, log_dir: Path, exp_name: str):
+        from torchrl.record.loggers import CSVLogger
+
+        return CSVLogger(exp_name=exp_name, log_dir=str(log_dir))
+
+
+@schema("logger", "tensorboard")
+@dataclass
+class TensorboardLoggerConfig(LoggerConfig):
+    kind: str = "tensorboard"
+
+    def validate(self) -> None:
+        super().validate()
+        _check(find_spec("tensorboard") is not None, "kind",
+               "logger=tensorboard needs the tensorboard extra: pip install -e \".[tensorboard]\" "
+               "(or pip install tensorboard)")  # fmt: skip
+
+    def build(self, log_dir: Path, exp_name: str):
+        from torchrl.record.loggers import TensorboardLogger
+
+        return TensorboardLogger(exp_name=exp_name, log_dir=str(log_dir))
+
+
+@schema("logger", "wandb")
+@dataclass
+class WandbLoggerConfig(LoggerConfig):
+    kind: str = "wandb"
+    mode: str = "auto"  # auto = offline unless WANDB_API_KEY is set
+    api_key: str | None = None  # moved into WANDB_API_KEY and redacted at start
+
+    def validate(self) -> None:
+        super().validate()
+        _check(self.mode in ("auto", "online", "offline"), "mode", "auto|online|offline")
+
+    def build(self, log_dir: Path, exp_name: str):
+        from torchrl.record.loggers import WandbLogger
+
+        return WandbLogger(exp_name=exp_name, save_dir=str(log_dir), project=self.project,
+                           offline=wandb_mode(self.mode) == "offline")  # fmt: skip
+
+
+@schema("logger", "none")
+@dataclass
+class NoLoggerConfig(LoggerConfig):
+    kind: str = "none"
+
+    def build(self, log_dir: Path, exp_name: str) -> None:
+        return None

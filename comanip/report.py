@@ -7,9 +7,11 @@ from __future__ import annotations
 import hydra
 from omegaconf import DictConfig
 
-from comanip import CONF_PATH
+from comanip import CONF_PATH, components
 from comanip.reporting.sweep import run
 from comanip.utils import entry, run_command
+
+components.load()  # every schema registered before Hydra composes
 
 __all__ = ["main", "run"]
 

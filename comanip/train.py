@@ -9,11 +9,13 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
-from comanip import CONF_PATH
+from comanip import CONF_PATH, components
 from comanip.stages.resolve import prepare
 from comanip.stages.train import require_learning_agent
 from comanip.stages.train import run as train
 from comanip.utils import entry, run_command
+
+components.load()  # every schema registered before Hydra composes
 
 __all__ = ["main", "run"]
 

@@ -9,7 +9,9 @@ import pytest
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
-from comanip import CONF_DIR
+from comanip import CONF_DIR, components
+
+components.load()  # the schemas beside their classes, registered before any test composes
 
 # artifacts the tests build on demand (the default trial store, the Pareto scalers) go into a
 # cache of this test run, shared with the commands tests run in subprocesses, and never into

@@ -16,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import comanip
-from comanip.robot.loop import URRobot, clamp_speed
+from comanip.robot.drivers import URRobot, clamp_speed
 from comanip.robot.loop import run as deploy
 from comanip.robot.runtime import Controller, ExportError
 

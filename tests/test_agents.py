@@ -1,4 +1,4 @@
-"""What a trained agent is cached under: everything it was trained with, nothing else."""
+"""Agents: what a trained agent is cached under, and which policy pins a fixed gain."""
 
 from __future__ import annotations
 
@@ -34,3 +34,25 @@ def test_training_key_follows_the_person_and_how_it_is_simulated(tmp_path, inten
                key("human.force_limit=100"), key("seed=1"), key("id=4"), key("reward.w=0.5"),
                key("agent.lr=0.001"), key("reward.time_cost=0.05")]  # fmt: skip
     assert base not in changed and len(set(changed)) == len(changed)
+
+
+def test_the_fixed_gain_lives_in_the_fixed_gain_policy():
+    """The env never reads cfg.agent: a fixed-gain controller pins G_H through its policy's
+    reset inputs, and the same env without them runs the adaptive schedule."""
+    from tensordict import TensorDict
+
+    from comanip.agents.policies import FixedGainPolicy, make_policy, reset_inputs
+    from comanip.episodes.env import make_env
+
+    cfg = comanip.prepare(comanip.compose(["agent=fixed_max", "id=4"]))
+    policy = make_policy(cfg)
+    assert isinstance(policy, FixedGainPolicy) and policy.G == cfg.plant.G_max
+    env = make_env(cfg, batch_size=2)
+    assert float(env.reset()["G_H"][0]) == cfg.plant.G_nom  # no reset input: adaptive
+    pinned = env.reset(TensorDict(reset_inputs(policy, 2), batch_size=[2]))
+    td = env.step(policy(pinned))["next"]
+    assert torch.allclose(td["G_H"], torch.full((2,), float(cfg.plant.G_max)))
+    assert reset_inputs(make_policy(comanip.compose(["agent=ann"])), 2) == {}
+    # a plain TorchRL rollout: the policy's output pins G_H from its first decision on
+    rolled = make_env(cfg, batch_size=2).rollout(3, policy)
+    assert torch.allclose(rolled["next", "G_H"][:, -1], torch.full((2,), float(cfg.plant.G_max)))

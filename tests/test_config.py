@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import pytest
 from hydra.errors import ConfigCompositionException, MissingConfigException
 from omegaconf import OmegaConf
 
 import comanip
 from comanip import CONF_DIR
-from comanip.config import SCHEMAS, Config, ConfigError, validate
+from comanip.config import COMPONENT_GROUPS, SCHEMAS, Config, ConfigError, validate
 from comanip.episodes.env import make_env
 
 GROUPS = sorted(p.name for p in CONF_DIR.iterdir() if p.is_dir())
@@ -161,3 +164,24 @@ def test_cache_is_per_user_unless_comanip_cache_is_set(monkeypatch, tmp_path):
     assert comanip.compose([]).paths.cache == str(tmp_path / "xdg" / "comanip")
     monkeypatch.setenv("COMANIP_CACHE", str(tmp_path / "mine"))
     assert comanip.compose([]).paths.cache == str(tmp_path / "mine")
+
+
+def test_every_schema_module_is_loaded_before_composing():
+    """A module that declares a schema (``@schema(...)``) is imported by components.load, so a
+    new component is a file and a YAML, with no list to extend."""
+    root = Path(comanip.__file__).parent
+    declaring = []
+    for f in root.rglob("*.py"):
+        if "\n@schema(" in f.read_text():
+            declaring.append(".".join(f.relative_to(root.parent).with_suffix("").parts))
+    assert "comanip.humans.parametric" in declaring and "comanip.loggers" in declaring
+    for name in declaring:
+        assert name in sys.modules, f"{name} declares a schema but components.load misses it"
+
+
+@pytest.mark.parametrize(("group", "name"),
+                         [(g, n) for g in COMPONENT_GROUPS for n in SCHEMAS.get(g, {})])  # fmt: skip
+def test_every_component_schema_builds(group, name):
+    """Each option of a component group is a schema with a ``build`` method, no kind switch."""
+    schema = SCHEMAS[group][name]
+    assert callable(getattr(schema, "build", None)), (group, name)

@@ -11,13 +11,17 @@ import comanip
 from comanip.artifacts import keys
 from comanip.config import NOT_IN_KEY, SCHEMAS, USE_ONLY, derive
 
+SINGLE = ("pareto", "reward", "train", "fidelity", "data", "deploy")  # sections without options
 SECTIONS = [(group, name) for group, options in SCHEMAS.items() for name in options]
-SECTIONS += [(section, section) for section in keys.SECTIONS]
+SECTIONS += [(section, section) for section in SINGLE]
 
 
 def _config_for(group: str, name: str):
     """A composed config whose ``group`` section is the option ``name``."""
     overrides = {("human", "cvae"): ["human=cvae"], ("agent", "fixed"): ["agent=fixed_nom"],
+                 ("intent", "ann"): ["intent=ann"], ("logger", "wandb"): ["logger=wandb"],
+                 ("logger", "none"): ["logger=none"],
+                 ("logger", "tensorboard"): ["logger=tensorboard"],
                  ("agent", "ann"): ["agent=ann"], ("agent", "ddqn"): ["agent=ddqn"],
                  ("robot", "ur_rtde"): ["robot=ur_rtde", "robot.host=h"],
                  ("sensor", "netft"): ["sensor=netft", "sensor.host=h"],
@@ -26,16 +30,12 @@ def _config_for(group: str, name: str):
     return comanip.compose(overrides.get((group, name), []))
 
 
-def _with_extra_field(cfg, group, name, monkeypatch, value, metadata):
+def _with_extra_field(cfg, group, value, metadata):
     """``cfg`` with a new field ``extra`` in the section's schema, set to ``value``."""
     schema = keys.schema_of(cfg, group)
     extended = make_dataclass(f"{schema.__name__}Plus",
                               [("extra", int, field(default=0, metadata=metadata))],
                               bases=(schema,))  # fmt: skip
-    if group in keys.SECTIONS:
-        monkeypatch.setitem(keys.SECTIONS, group, extended)
-    else:
-        monkeypatch.setitem(SCHEMAS, group, {**SCHEMAS[group], name: extended})
     node = OmegaConf.structured(extended)
     node.merge_with(OmegaConf.masked_copy(cfg[group], list(cfg[group].keys())))
     node.extra = value
@@ -43,12 +43,14 @@ def _with_extra_field(cfg, group, name, monkeypatch, value, metadata):
 
 
 @pytest.mark.parametrize(("group", "name"), SECTIONS, ids=[f"{g}-{n}" for g, n in SECTIONS])
-def test_a_new_field_changes_the_key_unless_marked(group, name, monkeypatch):
+def test_a_new_field_changes_the_key_unless_marked(group, name):
     cfg = _config_for(group, name)
+    if group in SCHEMAS:
+        assert keys.schema_of(cfg, group) is SCHEMAS[group][name]
     for metadata, levels, changes in [({}, keys.FIT, True), (USE_ONLY, keys.FIT, False),
                                       (USE_ONLY, keys.USE, True), (NOT_IN_KEY, keys.USE, False)]:
-        a = _with_extra_field(cfg, group, name, monkeypatch, 0, metadata)
-        b = _with_extra_field(cfg, group, name, monkeypatch, 1, metadata)
+        a = _with_extra_field(cfg, group, 0, metadata)
+        b = _with_extra_field(cfg, group, 1, metadata)
         ka, kb = keys.section_key(a, group, levels), keys.section_key(b, group, levels)
         assert (ka != kb) == changes, (group, name, metadata, levels)
 

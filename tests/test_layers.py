@@ -12,15 +12,17 @@ PACKAGE = Path(__file__).resolve().parents[1] / "comanip"
 
 # lowest first; a module may import from its own layer or any below it (docs/architecture.md)
 LAYERS = [
-    ("base", ["comanip.errors", "comanip.utils", "comanip.config", "comanip.loggers"]),
+    ("base", ["comanip.errors", "comanip.utils", "comanip.progress", "comanip.config",
+              "comanip.loggers"]),
     ("sim", ["comanip.sim"]),
     ("artifacts", ["comanip.artifacts"]),
     ("models", ["comanip.humans", "comanip.intent", "comanip.agents"]),
     ("episodes", ["comanip.episodes"]),
+    ("reporting", ["comanip.reporting"]),
     ("stages", ["comanip.stages"]),
-    ("evaluation", ["comanip.evaluation", "comanip.reporting"]),
+    ("evaluation", ["comanip.evaluation"]),
     ("robot", ["comanip.robot"]),
-    ("entry", ["comanip", "comanip.gym", "comanip.collect", "comanip.analyze",
+    ("entry", ["comanip", "comanip.components", "comanip.gym", "comanip.collect", "comanip.analyze",
                "comanip.fit_intent", "comanip.fit_human", "comanip.pareto", "comanip.train",
                "comanip.evaluate", "comanip.report", "comanip.deploy"]),
 ]  # fmt: skip
@@ -106,3 +108,15 @@ def test_the_graph_is_real():
     """The checker sees imports (a broken walker would pass everything)."""
     assert "comanip.sim.plant" in GRAPH["comanip.episodes.env"]
     assert "comanip.stages.train" in GRAPH["comanip.stages.resolve"]  # a function-level import
+
+
+def test_only_reporting_draws():
+    """Every figure is drawn in comanip/reporting/ (the one place that imports matplotlib)."""
+    drawing = []
+    for module, path in MODULES.items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else (
+                [node.module or ""] if isinstance(node, ast.ImportFrom) else [])  # fmt: skip
+            if any(n.split(".")[0] == "matplotlib" for n in names):
+                drawing.append(module)
+    assert drawing and all(m.startswith("comanip.reporting") for m in drawing), drawing

@@ -13,10 +13,10 @@ from comanip.config import ConfigError
 
 
 def test_tensorboard_without_the_extra_is_refused_at_composition(monkeypatch):
-    import comanip.config as config
+    import comanip.loggers as loggers
 
-    real = config.find_spec
-    monkeypatch.setattr(config, "find_spec", lambda name: None if name == "tensorboard"
+    real = loggers.find_spec
+    monkeypatch.setattr(loggers, "find_spec", lambda name: None if name == "tensorboard"
                         else real(name))  # fmt: skip
     with pytest.raises(ConfigError, match=r"logger.kind: .*pip install -e \".\[tensorboard\]\""):
         comanip.compose(["logger=tensorboard"])

@@ -35,7 +35,10 @@ def _force_at_start(gain: str) -> torch.Tensor:
     env = comanip.make_env(cfg, batch_size=6, seed=0)
     from tensordict import TensorDict
 
-    td = env.reset(TensorDict({"subject": torch.arange(6)}, [6]))
+    from comanip.agents.policies import make_policy, reset_inputs
+
+    start = {"subject": torch.arange(6), **reset_inputs(make_policy(cfg), 6)}  # pins G_H
+    td = env.reset(TensorDict(start, [6]))
     forces = []
     for _ in range(2):
         td = env.step(td.set("action", torch.full((6,), 2)))["next"]

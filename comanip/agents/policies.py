@@ -1,9 +1,10 @@
 """Agents: the controllers that pick the multiplier of K_HII every decision.
 
 Fixed-gain and ANN-only controllers have no trainable parameters; they always choose the
-multiplier 1 (the fixed ones also pin G_H in the env, see
-:func:`comanip.episodes.env.fixed_gain`), so they run through the same env, trainer and
-evaluator as a learned agent.
+multiplier 1, so they run through the same env, trainer and evaluator as a learned agent. A
+fixed-gain policy also pins G_H: it gives each episode the env's reset input ``G_fixed``
+(:func:`reset_inputs`), which the gain schedule then holds. Each agent's schema (below)
+builds its policy; :func:`make_policy` asks the composed one.
 
 The DDQN agent (thesis layer two) is a TorchRL ``QValueActor`` over an MLP, behind an
 ``ObservationNorm`` whose statistics are fitted on the first collected batch and saved with the
@@ -14,6 +15,7 @@ agent's decisions); they are frozen and read no agent weights.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -25,6 +27,7 @@ from torchrl.envs.transforms import ObservationNorm
 from torchrl.modules import MLP, QValueActor
 
 from comanip.artifacts.checkpoints import CheckpointError, check_matches, load_checkpoint, resolved
+from comanip.config import CONDITIONS, NOT_IN_KEY, _check, _positive, component, schema
 from comanip.sim.observation import obs_size
 
 
@@ -50,20 +53,40 @@ def controller_name(cfg: DictConfig) -> str:
     return str(cfg.agent.kind)
 
 
+class FixedGainPolicy(ConstantPolicy):
+    """G_H pinned at ``G`` for whole episodes: multiplier 1, and ``G_fixed`` at every reset
+    (:func:`reset_inputs`; the evaluator passes it, so an episode starts at ``G``) and with
+    every action (so a plain ``env.rollout(n, policy)`` pins it from its first decision)."""
+
+    out_keys = ["action", "G_fixed"]
+
+    def __init__(self, index: int, G: float):
+        super().__init__(index)
+        self.G = G
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        td = super().forward(td)
+        td["G_fixed"] = torch.full(td.batch_size, self.G)
+        return td
+
+    def reset_inputs(self, n: int) -> dict[str, torch.Tensor]:
+        return {"G_fixed": torch.full((n,), self.G)}
+
+
+def reset_inputs(policy, n: int) -> dict[str, torch.Tensor]:
+    """What ``policy`` sets at the start of each of ``n`` episodes (the env's reset inputs)."""
+    inputs = getattr(policy, "reset_inputs", None)
+    return inputs(n) if callable(inputs) else {}
+
+
+def unit_index(cfg: DictConfig) -> int:
+    """The action whose multiplier is 1 (no change to K_HII)."""
+    return list(cfg.env.multipliers).index(1.0)
+
+
 def make_policy(cfg: DictConfig) -> TensorDictModuleBase:
-    """The greedy policy of the configured agent (a DDQN agent from ``agent.checkpoint``)."""
-    multipliers = list(cfg.env.multipliers)
-    if cfg.agent.kind in ("fixed", "ann"):
-        return ConstantPolicy(multipliers.index(1.0))
-    if cfg.agent.kind == "ddqn":
-        if cfg.agent.checkpoint in ("none", ""):
-            raise CheckpointError(
-                "agent=ddqn needs a trained agent to evaluate: agent.checkpoint=PATH "
-                "(a run's checkpoints/final.pt from python -m comanip.train agent=ddqn), or "
-                "agent.checkpoint=auto to train one into the cache"
-            )
-        return load_ddqn_policy(resolved(cfg.agent.checkpoint, "agent.checkpoint"), cfg)
-    raise ValueError(f"agent.kind: unknown agent '{cfg.agent.kind}'")
+    """The greedy policy of the configured agent, built by its schema."""
+    return component(cfg, "agent").build(cfg)
 
 
 # --------------------------------------------------------------------------- DDQN
@@ -112,3 +135,103 @@ def load_ddqn_policy(path: str | Path, cfg: DictConfig) -> TensorDictSequential:
 
 
 # --------------------------------------------------------------------------- the cache
+
+
+# --------------------------------------------------------------------------- schemas
+class AgentSchema:
+    """What every agent schema answers besides ``build(cfg)``."""
+
+    def pinned_gain(self, cfg: DictConfig) -> float | None:
+        """G_H held for whole episodes (fixed-gain controllers); None: adaptive."""
+        return None
+
+
+@schema("agent", "fixed")
+@dataclass
+class FixedAgentConfig(AgentSchema):
+    """A fixed admittance scaling: G_H pinned at G_min, G_nom or G_max."""
+
+    kind: str = "fixed"
+    gain: str = "nom"  # min | nom | max
+    checkpoint: str = "none"
+
+    def validate(self) -> None:
+        _check(self.kind == "fixed", "kind", "must be 'fixed' for this schema")
+        _check(self.gain in CONDITIONS, "gain", f"min|nom|max, got '{self.gain}'")
+
+    def pinned_gain(self, cfg: DictConfig) -> float:
+        return float(cfg.plant[f"G_{self.gain}"])
+
+    def build(self, cfg: DictConfig) -> FixedGainPolicy:
+        return FixedGainPolicy(unit_index(cfg), self.pinned_gain(cfg))
+
+
+@schema("agent", "ann")
+@dataclass
+class AnnAgentConfig(AgentSchema):
+    """ANN-only: the intent-driven schedule with the multiplier always 1 (no learning)."""
+
+    kind: str = "ann"
+    checkpoint: str = "none"
+
+    def validate(self) -> None:
+        _check(self.kind == "ann", "kind", "must be 'ann' for this schema")
+
+    def build(self, cfg: DictConfig) -> ConstantPolicy:
+        return ConstantPolicy(unit_index(cfg))
+
+
+@schema("agent", "ddqn")
+@dataclass
+class DDQNAgentConfig(AgentSchema):
+    """ANN + DDQN (thesis Table 3.2): a Double DQN picks K_HII's multiplier every decision.
+
+    Thesis values are per episode of a sequential trainer; with ``envs`` episodes simulated at
+    once the translation is: epsilon decays once per finished episode (eps_init decay^k, floor
+    eps_end), and the target network syncs after every ``target_sync_episodes`` finished
+    episodes (TorchRL's HardUpdate, stepped once per finished episode).
+    """
+
+    kind: str = "ddqn"
+    # a trained agent (train's checkpoints/final.pt) for evaluate
+    checkpoint: str = field(default="none", metadata=NOT_IN_KEY)
+    episodes: int = 21000
+    batch_size: int = 512
+    memory: int = 50000  # replay buffer, transitions
+    lr: float = 0.01
+    gamma: float = 0.9
+    target_sync_episodes: int = 30
+    eps_init: float = 1.0
+    eps_decay: float = 0.92  # per finished episode
+    eps_end: float = 0.1
+    hidden: list[int] = field(default_factory=lambda: [200, 500, 200, 100])
+    # how the batched collector realizes it (not in the thesis)
+    envs: int = 128  # episodes simulated at once
+    steps_per_batch: int = 0  # decisions per slot per collector batch; 0: the longest episode
+    updates_per_batch: int = 256  # gradient steps after each collector batch
+    warmup_frames: int = 2048  # transitions in the buffer before the first update
+    grad_clip: float = 10.0  # max gradient norm
+
+    def validate(self) -> None:
+        _check(self.kind == "ddqn", "kind", "must be 'ddqn' for this schema")
+        _positive(self, "episodes", "batch_size", "memory", "lr", "target_sync_episodes", "envs",
+                  "grad_clip")  # fmt: skip
+        _check(self.steps_per_batch >= 0, "steps_per_batch", "must be >= 0 (0: automatic)")
+        _check(0.0 <= self.gamma < 1.0, "gamma", f"must be in [0, 1), got {self.gamma}")
+        _check(0.0 < self.eps_decay <= 1.0, "eps_decay", "must be in (0, 1]")
+        _check(0.0 <= self.eps_end <= self.eps_init <= 1.0, "eps_end",
+               "needs 0 <= eps_end <= eps_init <= 1")  # fmt: skip
+        _check(len(self.hidden) >= 1 and min(self.hidden) >= 1, "hidden", "layer sizes >= 1")
+        _check(self.updates_per_batch >= 0, "updates_per_batch", "must be >= 0")
+        _check(self.warmup_frames >= 0, "warmup_frames", "must be >= 0")
+        _check(self.batch_size <= self.memory, "batch_size", "must be <= memory")
+
+    def build(self, cfg: DictConfig) -> TensorDictSequential:
+        """The trained agent's greedy policy from ``agent.checkpoint`` (resolved at the top)."""
+        if self.checkpoint in ("none", ""):
+            raise CheckpointError(
+                "agent=ddqn needs a trained agent to evaluate: agent.checkpoint=PATH "
+                "(a run's checkpoints/final.pt from python -m comanip.train agent=ddqn), or "
+                "agent.checkpoint=auto to train one into the cache"
+            )
+        return load_ddqn_policy(resolved(self.checkpoint, "agent.checkpoint"), cfg)

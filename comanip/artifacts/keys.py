@@ -21,32 +21,15 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from comanip.config import (
-    SCHEMAS,
-    DataConfig,
-    DeployConfig,
-    FidelityConfig,
-    ParetoConfig,
-    RewardConfig,
-    TrainConfig,
-)
-
-# the sections that are not config groups (one schema each, always present)
-SECTIONS = {"pareto": ParetoConfig, "reward": RewardConfig, "train": TrainConfig,
-            "fidelity": FidelityConfig, "data": DataConfig, "deploy": DeployConfig}  # fmt: skip
+from comanip.config import schema_of as _schema_of
 
 FIT = ("fit",)  # the fitted artifact of a section
 USE = ("fit", "use")  # what is built with it
 
 
 def schema_of(cfg: DictConfig, section: str) -> type:
-    """The dataclass schema of a composed section (by its ``kind`` where a group has options)."""
-    if section in SECTIONS:
-        return SECTIONS[section]
-    options = SCHEMAS[section]
-    if len(options) == 1:
-        return next(iter(options.values()))
-    return options[str(cfg[section].kind)]
+    """The dataclass schema a composed section was built from."""
+    return _schema_of(cfg[section], section)
 
 
 def key_fields(schema: type, levels: tuple[str, ...] = FIT) -> list[str]:

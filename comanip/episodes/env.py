@@ -4,7 +4,8 @@ Inside ``_step`` the env runs ``env.decision_ticks`` control ticks at 125 Hz for
 at once. Each tick:
 
     K_HII = intent(window of sensed v, F_h)   (intent=none: 0)
-    G_H   = schedule(I += c a K_HII dt)        (fixed-gain agents pin G_H)
+    G_H   = schedule(I += c a K_HII dt)        (G_fixed pins it: a reset input, or the
+                                             fixed-gain policy's output where none was given)
     G_H   = shield(G_H, sensed F_h, v)         bounds, rate, passivity, faults, velocity stop
     F_h   = human(x, v seen a reaction delay ago, G_H)
     x, v  = plant(G_H F_h)                     F_r from the cart's mass and rail friction; a bad
@@ -32,8 +33,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from comanip.artifacts.scalers import make_reward
-from comanip.humans.base import Person
-from comanip.humans.parametric import make_human
+from comanip.humans.base import Person, make_human
 from comanip.intent.estimator import make_intent
 from comanip.sim.faults import make_faults
 from comanip.sim.metrics import JerkMeter
@@ -44,13 +44,6 @@ from comanip.sim.schedule import make_schedule
 from comanip.sim.task import Task, zone_width
 
 TRACE_KEYS = ("x", "v", "F_h", "F_r", "G_H", "K_HII", "d2t")
-
-
-def fixed_gain(cfg: DictConfig) -> float:
-    """G_H pinned by the agent (NaN for adaptive controllers)."""
-    if cfg.agent.kind == "fixed":
-        return float(cfg.plant[f"G_{cfg.agent.gain}"])
-    return float("nan")
 
 
 class CoManipEnv(EnvBase):
@@ -86,7 +79,7 @@ class CoManipEnv(EnvBase):
         self.max_steps = math.ceil(self.max_ticks / self.decision_ticks)
         self.reward = make_reward(cfg)
         self.default_id = float(cfg.id)
-        self.default_G_fixed = fixed_gain(cfg)
+        self.default_G_fixed = float("nan")  # adaptive unless a reset input pins G_H
         self.rng = torch.Generator()
         self._set_seed(int(cfg.seed if seed is None else seed))
         self._make_specs()
@@ -160,12 +153,33 @@ class CoManipEnv(EnvBase):
 
     # ------------------------------------------------------------------ reset
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        n = self.n
-        mask = torch.ones(n, dtype=torch.bool)
+        mask = torch.ones(self.n, dtype=torch.bool)
         if tensordict is not None and "_reset" in tensordict:
-            mask = tensordict["_reset"].reshape(n).clone()
-        m = int(mask.sum())
-        sim = self.sim
+            mask = tensordict["_reset"].reshape(self.n).clone()
+        subject, fitts_id, G_fixed = self._episode_inputs(tensordict, mask)
+        G_H0 = torch.where(
+            torch.isnan(G_fixed), torch.full_like(G_fixed, self.cfg.plant.G_nom), G_fixed
+        )
+        self._clear(mask, subject, fitts_id, G_fixed, G_H0)
+        self.plant.reset_state(self.plant_state, mask)
+        self.task.reset_state(self.task_state, mask, zone_width(self.task.D, fitts_id))
+        self.human.reset(self.sim["human"], mask, subject, fitts_id, G_H0, self.rng)
+        self.shield.reset(self.sim["shield"], mask, G_H0)
+        self.faults.reset(self.sim["faults"], mask, self.rng)
+        self.jerk_meter.reset(mask)
+        self.chunk[mask] = 0.0
+        self.chunk[mask, :, 2] = G_H0[:, None]
+        if self.record:
+            for buf in self.traces.values():
+                buf[mask] = 0.0
+        out = self._output(torch.zeros(self.n), mask_done=self.sim["done"])
+        del out["reward"]  # TorchRL: no reward at reset
+        return out
+
+    def _episode_inputs(self, tensordict: TensorDictBase | None, mask: torch.Tensor):
+        """The reset inputs of the starting episodes: ``subject`` (default: drawn), ``fitts_id``
+        (default: cfg.id) and ``G_fixed`` (default NaN: the adaptive schedule)."""
+        n, m = self.n, int(mask.sum())
 
         def pick(key: str, default: torch.Tensor) -> torch.Tensor:
             if tensordict is not None and key in tensordict:
@@ -178,11 +192,11 @@ class CoManipEnv(EnvBase):
         if m and (int(subject.max()) >= self.human.n_subjects or int(subject.min()) < 0):
             raise ValueError(f"subject must be in [0, {self.human.n_subjects})")
         fitts_id = pick("fitts_id", torch.full((m,), self.default_id))
-        G_fixed = pick("G_fixed", torch.full((m,), self.default_G_fixed))
-        G_H0 = torch.where(
-            torch.isnan(G_fixed), torch.full_like(G_fixed, self.cfg.plant.G_nom), G_fixed
-        )
+        return subject, fitts_id, pick("G_fixed", torch.full((m,), self.default_G_fixed))
 
+    def _clear(self, mask, subject, fitts_id, G_fixed, G_H0) -> None:
+        """The env's own per-episode state of the starting episodes, at rest."""
+        sim = self.sim
         sim["subject"][mask] = subject
         sim["fitts_id"][mask] = fitts_id
         sim["G_fixed"][mask] = G_fixed
@@ -196,27 +210,15 @@ class CoManipEnv(EnvBase):
         sim["tick"][mask] = 0
         sim["done"][mask] = False
         sim["success"][mask] = False
-        self.plant.reset_state(self.plant_state, mask)
-        self.task.reset_state(self.task_state, mask, zone_width(self.task.D, fitts_id))
-        self.human.reset(sim["human"], mask, subject, fitts_id, G_H0, self.rng)
-        self.shield.reset(sim["shield"], mask, G_H0)
-        self.faults.reset(sim["faults"], mask, self.rng)
-        self.jerk_meter.reset(mask)
-        self.chunk[mask] = 0.0
-        self.chunk[mask, :, 2] = G_H0[:, None]
-        if self.record:
-            for buf in self.traces.values():
-                buf[mask] = 0.0
-        zeros = torch.zeros(n)
-        out = self._output(zeros, mask_done=sim["done"])
-        del out["reward"]  # TorchRL: no reward at reset
-        return out
 
     # ------------------------------------------------------------------ step
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         sim = self.sim
         action = tensordict["action"].reshape(self.n).long()
         sim["multiplier"] = self.multipliers[action]
+        if "G_fixed" in tensordict:  # a fixed-gain policy pins G_H where no reset did
+            asked = tensordict["G_fixed"].reshape(self.n).to(sim["G_fixed"].dtype)
+            sim["G_fixed"] = torch.where(sim["G_fixed"].isnan(), asked, sim["G_fixed"])
         counted = (~sim["done"]).float()  # a finished episode's chunks cost nothing
         P = torch.zeros(self.n)
         J = torch.zeros(self.n)

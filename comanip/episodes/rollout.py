@@ -20,7 +20,7 @@ from omegaconf import DictConfig
 from tensordict import TensorDict
 from tqdm.auto import tqdm
 
-from comanip.agents.policies import controller_name, make_policy
+from comanip.agents.policies import controller_name, make_policy, reset_inputs
 from comanip.artifacts.scalers import make_reward
 from comanip.episodes.env import TRACE_KEYS, make_env
 from comanip.sim.metrics import METRICS, SCALED, episode_metrics, gain_shape, summarize
@@ -87,7 +87,8 @@ def run_episodes(
 
     ``reset`` may give per-episode ``subject``, ``fitts_id`` and ``G_fixed`` (length
     ``episodes``); by default the subjects cycle through the person's (all of the panel's; the
-    one C-VAE person's) and the rest follows cfg.
+    one C-VAE person's), the policy sets its own reset inputs (a fixed gain pins ``G_fixed``)
+    and the rest follows cfg.
     """
     batch = int(batch or cfg.eval.batch)
     policy = policy if policy is not None else make_policy(cfg)
@@ -97,7 +98,8 @@ def run_episodes(
     for k, start in enumerate(starts):
         n = min(batch, episodes - start)
         env = make_env(cfg, batch_size=n, record=True, seed=seed + 7919 * k)
-        chosen = {"subject": torch.arange(start, start + n) % env.human.n_subjects}
+        chosen = {"subject": torch.arange(start, start + n) % env.human.n_subjects,
+                  **reset_inputs(policy, n)}  # fmt: skip
         if reset is not None:
             chosen.update({key: torch.as_tensor(v)[start : start + n] for key, v in reset.items()})
         done_before = bar.n

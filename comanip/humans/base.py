@@ -12,7 +12,9 @@ A person is a TensorDict module over the env's per-tick state ``sim`` (batch ``[
   learned C-VAE person: 1, one stochastic person).
 
 The parametric panel (:mod:`comanip.humans.parametric`) and the C-VAE person
-(:mod:`comanip.humans.cvae`) implement it; a new person model is a class with these members.
+(:mod:`comanip.humans.cvae`) implement it. A new person model is one module here (its class
+with these members and its schema, registered by ``@schema("human", NAME)``, whose
+``build(cfg, dt)`` makes it) plus ``conf/human/NAME.yaml``; nothing else names it.
 """
 
 from __future__ import annotations
@@ -20,7 +22,10 @@ from __future__ import annotations
 from typing import Protocol, runtime_checkable
 
 import torch
+from omegaconf import DictConfig
 from tensordict import TensorDict, TensorDictBase
+
+from comanip.config import component
 
 
 @runtime_checkable
@@ -39,3 +44,8 @@ class Person(Protocol):
 
     def __call__(self, td: TensorDictBase, gen: torch.Generator | None = None) -> TensorDictBase:
         ...
+
+
+def make_human(cfg: DictConfig, dt: float) -> Person:
+    """The person in the loop, built by the schema of the composed ``human`` option."""
+    return component(cfg, "human").build(cfg, dt)

@@ -14,6 +14,7 @@ and steps once a tick (no re-running of the decoder over the window).
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -29,6 +30,7 @@ from comanip.artifacts.checkpoints import (
     resolved,
 )
 from comanip.artifacts.keys import digest, section_key
+from comanip.config import NOT_IN_KEY, USE_ONLY, _check, _positive, schema
 
 CHANNELS = ("F_h", "v", "G_H", "d2t")
 SHAPE_KEYS = (
@@ -275,9 +277,62 @@ def _plain(value):
     return OmegaConf.to_container(value) if OmegaConf.is_config(value) else value
 
 
-def make_cvae_human(cfg: DictConfig) -> CVAEHuman:
-    """The learned person; ``human.checkpoint`` must be a path (resolved at the top)."""
-    model, _ = load_cvae(resolved(cfg.human.checkpoint, "human.checkpoint"), cfg)
-    h = cfg.human
-    return CVAEHuman(model, float(cfg.task.D), float(h.xi_0), float(h.xi_lambda),
-                     float(h.force_limit))  # fmt: skip
+# --------------------------------------------------------------------------- schema
+@schema("human", "cvae")
+@dataclass
+class CVAEHumanConfig:
+    """The learned person (thesis section 2.4): C-VAE with a conv encoder and LSTM decoder."""
+
+    kind: str = field(default="cvae", metadata=NOT_IN_KEY)
+    # auto: the cache (fitted on demand on the fixed-gain trials)
+    checkpoint: str = field(default="auto", metadata=NOT_IN_KEY)
+    window: int = 40  # ticks of (F_h, v, G_H, d2t) the encoder reads
+    channels: list[int] = field(default_factory=lambda: [8, 16])  # 1-D conv layers, stride 2
+    kernel: int = 5
+    latent: int = 8
+    hidden: int = 32  # LSTM
+    condition_on_id: bool = True  # the decoder also sees the task's ID (besides d2t)
+    condition_on_gain: bool = True  # ... and the gain G_H it last felt
+    kl_weight: float = 0.01  # on normalized force; 1 (Eq. 2.8 read literally) collapses z
+    force_input_noise: float = 0.5  # sd added to the encoder's force channel in training
+    slow_weight: float = 1.0  # loss weight of ticks with |v| < 0.03 m/s (parking) vs moving
+    # closed-loop fine-tuning after teacher forcing: the person drives the plant itself
+    rollout_epochs: int = 10
+    rollout_batch: int = 64
+    rollout_lr: float = 0.0005
+    rollout_hold: float = 1.0  # s after a trial's end the cart must stay where it parked
+    rollout_force_weight: float = 0.3  # force error vs position error in the rollout loss
+    rollout_velocity_weight: float = 1.0  # velocity error (per 0.1 m/s) vs position error
+    # latent noise far from the target, in latent standard units. 0.2 is calibrated: the
+    # spread of F_ave across simulated episodes of one condition matches the spread across
+    # one subject's trials (README); 1 (the prior's scale) drives the decoder off its
+    # posterior and it under-pushes at low gains
+    xi_0: float = field(default=0.2, metadata=USE_ONLY)
+    # m: the noise shrinks as exp(-|d2t| / lambda) near the target
+    xi_lambda: float = field(default=0.05, metadata=USE_ONLY)
+    # N, a physical bound on what the model may output
+    force_limit: float = field(default=150.0, metadata=USE_ONLY)
+    lr: float = 0.001
+    batch: int = 64  # trials per gradient step
+    epochs: int = 25
+    patience: int = 20
+    train_fraction: float = 0.8  # by trial; the rest is the validation set
+    fit_seed: int = 0
+
+    def validate(self) -> None:
+        _check(self.kind == "cvae", "kind", "must be 'cvae' for this schema")
+        _check(self.window >= 8, "window", "must be >= 8")
+        _check(len(self.channels) >= 1 and min(self.channels) >= 1, "channels", "sizes >= 1")
+        _positive(self, "kernel", "latent", "hidden", "lr", "batch", "epochs", "force_limit")
+        _check(self.kl_weight >= 0, "kl_weight", "must be >= 0")
+        _check(self.force_input_noise >= 0, "force_input_noise", "must be >= 0")
+        _check(self.rollout_epochs >= 0, "rollout_epochs", "must be >= 0")
+        _positive(self, "rollout_batch", "rollout_lr")
+        _check(self.xi_0 >= 0, "xi_0", "must be >= 0")
+        _positive(self, "xi_lambda")
+        _check(0 < self.train_fraction < 1, "train_fraction", "must be in (0, 1)")
+
+    def build(self, cfg: DictConfig, dt: float) -> CVAEHuman:
+        """The learned person; ``human.checkpoint`` must be a path (resolved at the top)."""
+        model, _ = load_cvae(resolved(self.checkpoint, "human.checkpoint"), cfg)
+        return CVAEHuman(model, float(cfg.task.D), self.xi_0, self.xi_lambda, self.force_limit)

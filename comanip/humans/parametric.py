@@ -11,13 +11,14 @@ and cannot push harder than a force limit.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import torch
 from omegaconf import DictConfig
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from comanip.config import PanelConfig
+from comanip.config import PanelConfig, _check, schema
 
 SUBJECT_PARAMS = PanelConfig.ranges()
 
@@ -153,36 +154,50 @@ class ParametricHuman(TensorDictModuleBase):
     def forward(self, td: TensorDictBase, gen: torch.Generator | None = None) -> TensorDictBase:
         s = td["human"]
         p = dict(zip(SUBJECT_PARAMS, s["params"].unbind(1), strict=True))
-        x, v, G_H, tick = td["x"], td["v"], td["G_H"], td["tick"]
-        dt = self.dt
+        x_d, v_d = self._seen(s, td["x"], td["v"], td["tick"])
+        G_i = self._perceived_gain(s, p, td["G_H"])
+        x_p, v_p, a_p = self._plan(s, p, x_d, v_d, gen)
+        # impedance on the delayed error, scaled down (partly) when the robot helps more
+        scale = (self.G_nom / G_i) ** p["compensation"]
+        F_fb = scale * (p["stiffness"] * (x_p - x_d) + p["damping"] * (v_p - v_d))
+        # feed-forward: the inverse of the admittance as the person believes it to be
+        F_ff = p["ff_accuracy"] * (v_p + self.tau * a_p) / (G_i * self.K)
+        F_cmd = F_fb + F_ff
+        s["F_cmd"] = F_cmd
+        F = F_cmd + self._motor_noise(s, p, F_cmd, gen) + self._tremor(s, p, td["tick"])
+        limit = p["force_limit"]
+        td["F_h"] = torch.maximum(torch.minimum(F, limit), -limit)
+        return td
 
-        # what the person sees: the cart a reaction delay ago
-        # (a ring buffer indexed by the episode's tick)
+    def _seen(self, s: TensorDictBase, x, v, tick) -> tuple[torch.Tensor, torch.Tensor]:
+        """The cart as the person sees it: a reaction delay ago (a ring buffer by tick)."""
         ptr = (tick % self.hist_len)[:, None]
         s["hist_x"].scatter_(1, ptr, x[:, None])
         s["hist_v"].scatter_(1, ptr, v[:, None])
         idx = (tick - s["delay"]).remainder(self.hist_len)[:, None]
-        x_d = s["hist_x"].gather(1, idx)[:, 0]
-        v_d = s["hist_v"].gather(1, idx)[:, 0]
+        return s["hist_x"].gather(1, idx)[:, 0], s["hist_v"].gather(1, idx)[:, 0]
 
-        # the gain as the person perceives it: lagged and biased
-        G_hat = s["G_hat"] + (dt / p["gain_perception_tau"]) * (G_H - s["G_hat"])
+    def _perceived_gain(self, s: TensorDictBase, p: dict, G_H: torch.Tensor) -> torch.Tensor:
+        """The gain as the person perceives it: lagged and biased."""
+        G_hat = s["G_hat"] + (self.dt / p["gain_perception_tau"]) * (G_H - s["G_hat"])
         s["G_hat"] = G_hat
-        G_i = (p["gain_bias"] * G_hat).clamp_min(1e-3)
+        return (p["gain_bias"] * G_hat).clamp_min(1e-3)
 
-        # sub-movement plan, advanced in its own phase: when the plan asks for more force than
-        # the person can give, the plan slows down (by the ratio of the two, last tick's)
-        T = s["plan_T"]
-        dx = s["plan_dx"]
+    def _plan(self, s: TensorDictBase, p: dict, x_d, v_d, gen) -> tuple[torch.Tensor, ...]:
+        """The minimum-jerk sub-movement's position, velocity and acceleration now.
+
+        The plan advances in its own phase: when it asks for more force than the person can
+        give, it slows down (by the ratio of the two, last tick's). Once a sub-movement has
+        ended and the cart is seen nearly still outside the zone, a corrective one starts
+        towards the zone centre."""
+        dt, T, dx = self.dt, s["plan_T"], s["plan_dx"]
         rate = (p["force_limit"] / s["F_cmd"].abs().clamp_min(1e-6)).clamp(self.min_rate, 1.0) / T
         phase = s["plan_s"] + rate * dt
         idle = s["plan_idle"] + dt * (phase >= 1.0).float()
-        # once a sub-movement has ended and the cart is seen nearly still outside the zone,
-        # the person starts a corrective one towards the zone centre
         outside = (x_d - self.D).abs() > 0.4 * s["W"]
         redo = (idle > self.dwell) & outside & (v_d.abs() < self.settle_speed)
         if bool(redo.any()):
-            aim = self.D + self.correction_aim * s["W"] * torch.randn(x.shape, generator=gen)
+            aim = self.D + self.correction_aim * s["W"] * torch.randn(x_d.shape, generator=gen)
             s["plan_x0"] = torch.where(redo, x_d, s["plan_x0"])
             dx = torch.where(redo, aim - x_d, dx)
             s["plan_dx"] = dx
@@ -194,45 +209,34 @@ class ParametricHuman(TensorDictModuleBase):
         s["plan_s"] = phase
         s["plan_idle"] = idle
         pos, vel, acc = min_jerk(phase)
-        x_p = s["plan_x0"] + dx * pos
-        v_p = dx * vel * rate
-        a_p = dx * acc * rate * rate
+        return s["plan_x0"] + dx * pos, dx * vel * rate, dx * acc * rate * rate
 
-        # impedance on the delayed error, scaled down (partly) when the robot helps more
-        scale = (self.G_nom / G_i) ** p["compensation"]
-        F_fb = scale * (p["stiffness"] * (x_p - x_d) + p["damping"] * (v_p - v_d))
-        # feed-forward: the inverse of the admittance as the person believes it to be
-        F_ff = p["ff_accuracy"] * (v_p + self.tau * a_p) / (G_i * self.K)
-        F_cmd = F_fb + F_ff
-        s["F_cmd"] = F_cmd
-
-        # signal-dependent motor noise (low-passed) and physiological tremor
-        white = torch.randn((2,) + x.shape, generator=gen)
+    def _motor_noise(self, s: TensorDictBase, p: dict, F_cmd: torch.Tensor, gen) -> torch.Tensor:
+        """Signal-dependent motor noise plus a floor, low-passed."""
+        white = torch.randn((2,) + F_cmd.shape, generator=gen)
         drive = self.noise_gain * (
             p["noise_sd"] * F_cmd.abs() * white[0] + p["noise_floor"] * white[1]
         )
         s["noise"] = s["noise"] + self.noise_alpha * (drive - s["noise"])
-        t = tick.float() * dt
-        tremor = p["tremor_amp"] * torch.sin(2.0 * math.pi * p["tremor_freq"] * t + s["phase"])
-        limit = p["force_limit"]
-        td["F_h"] = torch.maximum(torch.minimum(F_cmd + s["noise"] + tremor, limit), -limit)
-        return td
+        return s["noise"]
+
+    def _tremor(self, s: TensorDictBase, p: dict, tick: torch.Tensor) -> torch.Tensor:
+        t = tick.float() * self.dt
+        return p["tremor_amp"] * torch.sin(2.0 * math.pi * p["tremor_freq"] * t + s["phase"])
 
 
-def make_human(cfg: DictConfig, dt: float) -> TensorDictModuleBase:
-    """The person in the loop: ``human=parametric`` (the panel) or ``human=cvae`` (learned)."""
-    if cfg.human.kind == "cvae":
-        from comanip.humans.cvae import make_cvae_human
+# --------------------------------------------------------------------------- schema
+@schema("human", "parametric")
+@dataclass
+class ParametricHumanConfig:
+    """The synthetic person (docs/models.md); its parameters come from ``panel``."""
 
-        return make_cvae_human(cfg)
-    if cfg.human.kind != "parametric":
-        raise ValueError(f"human.kind: unknown person model '{cfg.human.kind}'")
-    return ParametricHuman(
-        Panel(cfg.panel),
-        D=cfg.task.D,
-        dt=dt,
-        K=cfg.plant.K,
-        tau=cfg.plant.tau,
-        G_nom=cfg.plant.G_nom,
-        noise_cutoff=cfg.panel.noise_cutoff,
-    )
+    kind: str = "parametric"
+
+    def validate(self) -> None:
+        _check(self.kind == "parametric", "kind", "must be 'parametric' for this schema")
+
+    def build(self, cfg: DictConfig, dt: float) -> ParametricHuman:
+        return ParametricHuman(Panel(cfg.panel), D=cfg.task.D, dt=dt, K=cfg.plant.K,
+                               tau=cfg.plant.tau, G_nom=cfg.plant.G_nom,
+                               noise_cutoff=cfg.panel.noise_cutoff)  # fmt: skip

@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +28,7 @@ from comanip.artifacts.checkpoints import (
     resolved,
 )
 from comanip.artifacts.keys import digest, section_key
+from comanip.config import NOT_IN_KEY, _check, _positive, component, schema
 
 CLASSES = ("accelerate", "decelerate", "no_change")
 ACCELERATE, DECELERATE, NO_CHANGE = 0, 1, 2
@@ -163,11 +165,57 @@ def load_intent_net(path: str | Path, cfg: DictConfig | None = None) -> tuple[In
     return net.eval(), manifest
 
 
-def make_intent(cfg: DictConfig) -> TensorDictModuleBase:
-    """The configured estimator; ``intent.checkpoint`` must be a path (resolved at the top)."""
-    if cfg.intent.kind == "none":
-        return NoIntent()
-    if cfg.intent.kind == "ann":
-        net, _ = load_intent_net(resolved(cfg.intent.checkpoint, "intent.checkpoint"), cfg)
+# --------------------------------------------------------------------------- schemas
+@schema("intent", "ann")
+@dataclass
+class IntentConfig:
+    """The intent estimator (thesis Table 3.1) and how it is labelled and fitted."""
+
+    kind: str = field(default="ann", metadata=NOT_IN_KEY)
+    window: int = 40  # ticks of (v, F_h) the estimator reads
+    # auto: the cache (fitted on demand); or a path
+    checkpoint: str = field(default="auto", metadata=NOT_IN_KEY)
+    # labels (thesis section 3.2)
+    threshold: float = 0.015  # m/s: moving once v exceeds it
+    peak_smoothing: float = 0.1  # s moving average on F_h before finding its peak
+    # network and fit (Table 3.1)
+    hidden: list[int] = field(default_factory=lambda: [50, 50, 50, 50, 50])
+    leaky_slope: float = 0.01
+    l2: float = 0.001  # on the weights, as a Keras kernel regularizer: l2 * sum(w^2)
+    lr: float = 0.001
+    batch: int = 1000
+    epochs: int = 1000
+    patience: int = 20  # early stopping on validation loss; 0 = off
+    fit_seed: int = 0
+
+    def validate(self) -> None:
+        _check(self.kind == type(self).kind, "kind", f"must be '{type(self).kind}' for this schema")
+        _check(self.window >= 1, "window", "must be >= 1")
+        _check(self.threshold > 0, "threshold", "must be > 0")
+        _check(self.peak_smoothing >= 0, "peak_smoothing", "must be >= 0")
+        _check(len(self.hidden) >= 1 and min(self.hidden) >= 1, "hidden", "layer sizes >= 1")
+        _check(self.l2 >= 0, "l2", "must be >= 0")
+        _positive(self, "lr", "batch", "epochs")
+        _check(self.patience >= 0, "patience", "must be >= 0")
+
+    def build(self, cfg: DictConfig) -> TensorDictModuleBase:
+        """The MLP from ``intent.checkpoint``, which must be a path (resolved at the top)."""
+        net, _ = load_intent_net(resolved(self.checkpoint, "intent.checkpoint"), cfg)
         return IntentEstimator(net)
-    raise ValueError(f"intent.kind: unknown intent estimator '{cfg.intent.kind}'")
+
+
+@schema("intent", "none")
+@dataclass
+class NoIntentConfig(IntentConfig):
+    """No estimator: K_HII = 0, so an adaptive schedule holds G_nom (the fit settings stay, as
+    ``window`` still shapes what the protocol records)."""
+
+    kind: str = field(default="none", metadata=NOT_IN_KEY)
+
+    def build(self, cfg: DictConfig) -> TensorDictModuleBase:
+        return NoIntent()
+
+
+def make_intent(cfg: DictConfig) -> TensorDictModuleBase:
+    """The configured estimator, built by the schema of the composed ``intent`` option."""
+    return component(cfg, "intent").build(cfg)

@@ -16,14 +16,14 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import yaml  # noqa: E402
-from omegaconf import DictConfig  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import yaml
+from omegaconf import DictConfig
 
-from comanip.config import ConfigError  # noqa: E402
-from comanip.episodes.rollout import csv_text  # noqa: E402
-from comanip.utils import atomic_write  # noqa: E402
+from comanip.config import ConfigError
+from comanip.episodes.rollout import csv_text
+from comanip.utils import atomic_write
 
 
 def _overrides(run: Path) -> dict[str, str]:

@@ -9,6 +9,8 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
+from comanip.config import component
+
 
 def _linear_layers(module: torch.nn.Module, prefix: str) -> tuple[dict, int]:
     layers = [m for m in module.modules() if isinstance(m, torch.nn.Linear)]
@@ -21,7 +23,6 @@ def _linear_layers(module: torch.nn.Module, prefix: str) -> tuple[dict, int]:
 
 def build_spec(cfg: DictConfig, intent: str | Path | None = None,
                agent: str | Path | None = None) -> tuple[dict, dict[str, np.ndarray]]:  # fmt: skip
-    from comanip.episodes.env import fixed_gain
     from comanip.stages.resolve import prepare
 
     cfg = prepare(cfg, skip=tuple(k for k, given in (("intent", intent), ("agent", agent))
@@ -31,11 +32,11 @@ def build_spec(cfg: DictConfig, intent: str | Path | None = None,
     from comanip.sim.schedule import make_schedule
 
     sched, plant, shield = make_schedule(cfg), make_plant(cfg), make_shield(cfg)
-    G_fixed = fixed_gain(cfg)
+    G_fixed = component(cfg, "agent").pinned_gain(cfg)
     spec = {
         "dt": float(cfg.plant.dt), "decision_ticks": int(cfg.env.decision_ticks),
         "obs_ticks": int(cfg.env.obs_ticks), "multipliers": [float(m) for m in cfg.env.multipliers],
-        "agent": str(cfg.agent.kind), "G_fixed": None if np.isnan(G_fixed) else float(G_fixed),
+        "agent": str(cfg.agent.kind), "G_fixed": G_fixed,
         "G_min": sched.G_min, "G_nom": sched.G_nom, "G_max": sched.G_max, "c": sched.c,
         "alpha": sched.alpha, "I_lim": sched.I_lim, "beta": sched.beta,
         "admittance": list(plant._adm), "shield": asdict(shield.limits),

@@ -24,224 +24,22 @@ import gc
 import logging
 import math
 import os
-import socket
-import struct
-import threading
 import time
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Protocol
 
 import numpy as np
 from omegaconf import DictConfig
 
-from comanip.config import ConfigError, validate
+from comanip.config import ConfigError, component, validate
+from comanip.robot.drivers import SimRobot, SimWorld
 from comanip.robot.export import reference_spec
 from comanip.robot.runtime import Controller
 from comanip.stages.resolve import prepare
 from comanip.utils import seed_everything, write_json
 
 log = logging.getLogger(__name__)
-
-
-# --------------------------------------------------------------------------- interfaces
-class Sensor(Protocol):
-    def read(self) -> float | None:
-        """The newest force along the rail (N), or None if no fresh sample arrived."""
-
-    def close(self) -> None: ...
-
-
-class Robot(Protocol):
-    def velocity(self) -> float:
-        """The cart's velocity along the rail (m/s)."""
-
-    def position(self) -> float: ...
-
-    def speed(self, v_ref: float) -> None:
-        """Command a velocity along the rail for the next tick."""
-
-    def stop(self) -> None: ...
-
-    def close(self) -> None: ...
-
-
-def clamp_speed(v_ref: float, max_speed: float) -> float:
-    """The speed a driver may send: finite first (NaN or inf -> 0, never the limit, since
-    ``max(-m, min(m, nan))`` is ``m``), then within ``+-max_speed``."""
-    v = float(v_ref)
-    if not math.isfinite(v):
-        return 0.0
-    return max(-max_speed, min(max_speed, v))
-
-
-# --------------------------------------------------------------------------- simulation
-class SimWorld:
-    """The simulated cart and person, one tick per robot command (for ``robot=sim``)."""
-
-    def __init__(self, cfg: DictConfig, seed: int):
-        import torch
-
-        from comanip.episodes.env import make_env
-
-        self.torch = torch
-        self.env = make_env(cfg, batch_size=1, seed=seed)
-        self.env.reset()
-        self.sim = self.env.sim
-        self.tick = 0
-
-    def force(self) -> float:
-        with self.torch.no_grad():
-            self.env.human(self.sim, gen=self.env.rng)
-        return float(self.sim["F_h"][0])
-
-    def advance(self, v_ref: float, G_H: float) -> None:
-        t = self.torch
-        with t.no_grad():
-            x, v, a = self.env.plant.step_robot(self.env.plant_state, t.tensor([float(v_ref)]))
-            self.sim["x"], self.sim["v"], self.sim["a"] = x, v, a
-            self.sim["G_H"] = t.tensor([float(G_H)])
-            tick = self.sim["tick"]
-            success, truncated = self.env.task.update(self.env.task_state, x, tick,
-                                                      t.ones(1, dtype=t.bool))  # fmt: skip
-            self.sim["tick"] = tick + 1
-            self.sim["success"] |= success
-            self.sim["done"] |= success | truncated
-        self.tick += 1
-
-    @property
-    def done(self) -> bool:
-        return bool(self.sim["done"][0])
-
-
-class SimSensor:
-    """The simulated person's force; silent (None) after ``silent_after`` s, if set;
-    ``glitches`` [(time s, value N), ...] replace the reading at those times (a NaN, a 1e6 N
-    spike: what a broken sensor or cable sends)."""
-
-    def __init__(self, world: SimWorld, silent_after: float, dt: float,
-                 glitches: list[tuple[float, float]] = ()):  # fmt: skip
-        self.world, self.silent_after, self.dt = world, silent_after, dt
-        self.glitches = {int(round(t / dt)): float(value) for t, value in glitches}
-
-    def read(self) -> float | None:
-        if self.silent_after > 0 and self.world.tick * self.dt >= self.silent_after:
-            return None
-        force = self.world.force()
-        return self.glitches.get(self.world.tick, force)
-
-    def close(self) -> None:
-        pass
-
-
-class SimRobot:
-    def __init__(self, world: SimWorld, max_speed: float):
-        self.world, self.max_speed = world, max_speed
-        self.G_H = 1.0
-        self.sent: list[float] = []  # every speed command, as the robot got it
-
-    def velocity(self) -> float:
-        return float(self.world.sim["v"][0])
-
-    def position(self) -> float:
-        return float(self.world.sim["x"][0])
-
-    def speed(self, v_ref: float) -> None:
-        v = clamp_speed(v_ref, self.max_speed)
-        self.sent.append(v)
-        self.world.advance(v, self.G_H)
-
-    def stop(self) -> None:
-        self.sent.append(0.0)
-        self.world.advance(0.0, self.G_H)
-
-    def close(self) -> None:
-        pass
-
-
-# --------------------------------------------------------------------------- hardware
-class URRobot:
-    """A UR arm through ``ur_rtde``: speedL along one base axis at the loop rate. The robot's
-    own safety configuration (joint and TCP limits, protective stops) stays in charge."""
-
-    def __init__(self, host: str, axis: int, acceleration: float, max_speed: float, dt: float):
-        try:
-            import rtde_control
-            import rtde_receive
-        except ImportError as err:
-            raise RuntimeError(
-                "robot=ur_rtde needs the ur_rtde package: pip install ur_rtde"
-            ) from err
-        self.control = rtde_control.RTDEControlInterface(host)
-        self.receive = rtde_receive.RTDEReceiveInterface(host)
-        self.axis, self.acceleration, self.max_speed, self.dt = axis, acceleration, max_speed, dt
-
-    def velocity(self) -> float:
-        return float(self.receive.getActualTCPSpeed()[self.axis])
-
-    def position(self) -> float:
-        return float(self.receive.getActualTCPPose()[self.axis])
-
-    def speed(self, v_ref: float) -> None:
-        if not math.isfinite(float(v_ref)):  # never clamp a NaN: it would become max speed
-            self.stop()
-            return
-        twist = [0.0] * 6
-        twist[self.axis] = clamp_speed(v_ref, self.max_speed)
-        self.control.speedL(twist, self.acceleration, self.dt)
-
-    def stop(self) -> None:
-        self.control.speedStop(self.acceleration * 4)
-
-    def close(self) -> None:
-        self.control.stopScript()
-
-
-class NetFTSensor:
-    """ATI Net F/T over its RDT UDP stream: a request starts high-speed streaming; records are
-    big-endian (rdt seq, ft seq, status, Fx, Fy, Fz, Tx, Ty, Tz) in counts. A thread keeps the
-    newest sample; ``read`` returns it when fresher than ``timeout``."""
-
-    PORT = 49152
-
-    def __init__(self, host: str, axis: int, counts_per_force: float, timeout: float,
-                 sign: float = 1.0):  # fmt: skip
-        self.addr = (host, self.PORT)
-        self.axis, self.scale, self.timeout, self.sign = axis, counts_per_force, timeout, sign
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.settimeout(0.1)
-        self.sock.sendto(struct.pack(">HHI", 0x1234, 2, 0), self.addr)  # start streaming
-        self.latest: tuple[float, float] | None = None
-        self.running = True
-        self.thread = threading.Thread(target=self._listen, daemon=True)
-        self.thread.start()
-
-    def _listen(self) -> None:
-        while self.running:
-            try:
-                data, _ = self.sock.recvfrom(36)
-            except OSError:
-                continue
-            if len(data) == 36:
-                values = struct.unpack(">IIIiiiiii", data)
-                self.latest = (time.perf_counter(), self.sign * values[3 + self.axis] / self.scale)
-
-    def read(self) -> float | None:
-        sample = self.latest
-        if sample is None or time.perf_counter() - sample[0] > self.timeout:
-            return None
-        return sample[1]
-
-    def close(self) -> None:
-        self.running = False
-        try:
-            self.sock.sendto(struct.pack(">HHI", 0x1234, 0, 0), self.addr)  # stop streaming
-        finally:
-            self.sock.close()
-
-
-# --------------------------------------------------------------------------- the loop
-_MCL_CURRENT, _MCL_FUTURE = 1, 2
+_MCL_CURRENT, _MCL_FUTURE = 1, 2  # mlockall flags
 
 
 def cpu_steal_seconds() -> float | None:
@@ -369,22 +167,13 @@ def _sleep_until(deadline: float) -> None:
 
 # --------------------------------------------------------------------------- the command
 def make_parts(cfg: DictConfig):
-    r, s = cfg.robot, cfg.sensor
-    world = SimWorld(cfg, int(cfg.seed)) if r.kind == "sim" else None
-    if r.kind == "sim":
-        robot = SimRobot(world, float(r.max_speed))
-    else:
-        robot = URRobot(r.host, int(r.axis), float(r.acceleration), float(r.max_speed),
-                        float(cfg.plant.dt))  # fmt: skip
-    if s.kind == "sim":
-        if world is None:
-            raise ValueError("sensor=sim needs robot=sim (the simulated person pushes the cart)")
-        sensor = SimSensor(world, float(s.silent_after), float(cfg.plant.dt),
-                           [tuple(g) for g in s.glitches])  # fmt: skip
-    else:
-        sensor = NetFTSensor(s.host, int(s.axis), float(s.counts_per_force),
-                             float(cfg.deploy.sensor_timeout), float(s.sign))  # fmt: skip
-    return world, robot, sensor
+    """(world, robot, sensor), each built by its schema; the simulated world only if asked."""
+    robot, sensor = component(cfg, "robot"), component(cfg, "sensor")
+    world = SimWorld(cfg, int(cfg.seed)) if robot.needs_world or sensor.needs_world else None
+    if robot.needs_world != sensor.needs_world:
+        raise ConfigError("sensor", "sensor=sim needs robot=sim and robot=sim needs sensor=sim "
+                          "(the simulated person pushes the simulated cart)")  # fmt: skip
+    return world, robot.build(cfg, world), sensor.build(cfg, world)
 
 
 def run(cfg: DictConfig, run_dir: Path) -> dict:

@@ -5,12 +5,15 @@ from __future__ import annotations
 
 import hashlib
 import json
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from comanip.agents.policies import FixedAgentConfig
 from comanip.artifacts.store import (
     FORMAT,
     DataError,
@@ -18,9 +21,12 @@ from comanip.artifacts.store import (
     import_csv,
     write_store,
 )
-from comanip.config import CONDITIONS
+from comanip.config import CONDITIONS, FITTS_IDS, RewardConfig, _check, component, derive, schema
+from comanip.humans.parametric import ParametricHumanConfig
+from comanip.intent.estimator import NoIntentConfig
 from comanip.utils import check_writable
 
+Collected = tuple[list[dict], list[dict], str, str]  # trials, arrays, source, config hash
 SIM_VERSION = "sim-1"  # bump when the simulated people or plant change what a store holds
 
 
@@ -78,18 +84,10 @@ def protocol(cfg: DictConfig) -> list[dict]:
 def panel_config(cfg: DictConfig) -> DictConfig:
     """The config the protocol runs under: the synthetic panel with fixed gains (whatever
     person, agent or intent estimator ``cfg`` has chosen for its own stage)."""
-    from comanip.config import (
-        FixedAgentConfig,
-        IntentConfig,
-        ParametricHumanConfig,
-        RewardConfig,  # fmt: skip
-        derive,
-    )
-
     return derive(
         cfg,
         agent=FixedAgentConfig(gain="nom"),
-        intent=IntentConfig(kind="none", window=int(cfg.intent.window)),
+        intent=NoIntentConfig(window=int(cfg.intent.window)),
         human=ParametricHumanConfig(),
         reward=RewardConfig(scalers="none"),  # a store records no reward
     )
@@ -127,17 +125,75 @@ def build_store(cfg: DictConfig, progress: bool = True) -> Path:
     check_replaceable(path, FORMAT, "data.store", "trial store",
                       bool(cfg.data.overwrite) or cfg.data.store == "auto")  # before the work
     check_writable(path.parent)
-    kind = cfg.source.kind
-    if kind == "synthetic":
-        trials, arrays = collect_synthetic(cfg, progress=progress)
-        source, chash = "synthetic", config_hash(cfg)
-    elif kind == "csv":
-        trials, arrays = import_csv(cfg.source.path, progress=progress,
-                                    allow_outside=bool(cfg.source.allow_outside))  # fmt: skip
-        source, chash = f"csv:{Path(cfg.source.path).resolve()}", "import"
-    else:
-        raise DataError(f"source.kind: cannot build a store from '{kind}'")
+    trials, arrays, source, chash = component(cfg, "source").build(cfg, progress)
     return write_store(
         path, trials, arrays, source=source, D=float(cfg.task.D), config_hash=chash,
         overwrite=bool(cfg.data.overwrite) or cfg.data.store == "auto",
     )  # fmt: skip
+
+
+# --------------------------------------------------------------------------- schemas
+@schema("source", "synthetic")
+@dataclass
+class SyntheticSourceConfig:
+    """The thesis protocol replayed on the synthetic panel: every subject does ``sessions``
+    sessions of conditions x ids x reps_per_session trials, randomized once per session (the
+    same order for every subject)."""
+
+    kind: str = "synthetic"
+    seed: int = 0  # the protocol's order and the trials' noise (the people: panel.seed)
+    sessions: int = 10
+    reps_per_session: int = 2
+    conditions: list[str] = field(default_factory=lambda: list(CONDITIONS))
+    ids: list[int] = field(default_factory=lambda: list(FITTS_IDS))
+
+    def validate(self) -> None:
+        _check(self.kind == "synthetic", "kind", "must be 'synthetic' for this schema")
+        _check(self.sessions >= 1, "sessions", "must be >= 1")
+        _check(self.reps_per_session >= 1, "reps_per_session", "must be >= 1")
+        for c in self.conditions:
+            _check(c in CONDITIONS, "conditions", f"unknown condition '{c}', use {CONDITIONS}")
+        for i in self.ids:
+            _check(i in FITTS_IDS, "ids", f"unknown id {i}, use {FITTS_IDS}")
+
+    reads_store: ClassVar[bool] = False
+
+    def build(self, cfg: DictConfig, progress: bool) -> Collected:
+        trials, arrays = collect_synthetic(cfg, progress=progress)
+        return trials, arrays, "synthetic", config_hash(cfg)
+
+
+@schema("source", "csv")
+@dataclass
+class CsvSourceConfig:
+    """Recorded trials: DIR/manifest.csv plus one CSV per trial (layout in the README)."""
+
+    kind: str = "csv"
+    path: str = ""
+    allow_outside: bool = False  # read manifest entries outside the folder (absolute, ../)
+
+    def validate(self) -> None:
+        _check(self.kind == "csv", "kind", "must be 'csv' for this schema")
+        _check(bool(self.path), "path", "give the folder of the recorded trials: source.path=DIR")
+
+    reads_store: ClassVar[bool] = False
+
+    def build(self, cfg: DictConfig, progress: bool) -> Collected:
+        trials, arrays = import_csv(self.path, progress=progress, allow_outside=self.allow_outside)
+        return trials, arrays, f"csv:{Path(self.path).resolve()}", "import"
+
+
+@schema("source", "store")
+@dataclass
+class StoreSourceConfig:
+    """An existing trial store (``data.store``), e.g. to export it back to CSV."""
+
+    kind: str = "store"
+
+    def validate(self) -> None:
+        _check(self.kind == "store", "kind", "must be 'store' for this schema")
+
+    reads_store: ClassVar[bool] = True
+
+    def build(self, cfg: DictConfig, progress: bool) -> Collected:
+        raise DataError("source=store reads the existing store at data.store; it builds none")

@@ -17,24 +17,30 @@ import logging
 import shutil
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tqdm.auto import tqdm
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-from omegaconf import DictConfig, OmegaConf  # noqa: E402
-from tqdm.auto import tqdm  # noqa: E402
-
-from comanip.artifacts.checkpoints import load_checkpoint, save_checkpoint  # noqa: E402
-from comanip.artifacts.store import TrialStore  # noqa: E402
-from comanip.config import CONDITIONS as FIXED  # noqa: E402
-from comanip.config import validate  # noqa: E402
-from comanip.episodes.analysis import COLORS, PROFILE_POINTS, normalized_profile, trial_metrics  # noqa: E402
-from comanip.episodes.rollout import measure, run_episodes  # noqa: E402
-from comanip.humans.cvae import CHANNELS, build, fit_settings, kl_divergence, step  # noqa: E402
-from comanip.sim.task import zone_width  # noqa: E402
-from comanip.utils import EarlyStopping, seed_everything, write_json  # noqa: E402
+from comanip.agents.policies import FixedAgentConfig
+from comanip.artifacts.checkpoints import load_checkpoint, save_checkpoint
+from comanip.artifacts.store import TrialStore
+from comanip.config import CONDITIONS as FIXED
+from comanip.config import derive, validate
+from comanip.episodes.analysis import normalized_profile, trial_metrics
+from comanip.episodes.rollout import measure, run_episodes
+from comanip.humans.cvae import (
+    CHANNELS,
+    CVAEHumanConfig,
+    build,
+    fit_settings,
+    kl_divergence,
+    step,
+)
+from comanip.intent.estimator import NoIntentConfig
+from comanip.reporting.human import fig_fidelity_metrics, fig_fidelity_profiles
+from comanip.sim.task import zone_width
+from comanip.utils import EarlyStopping, seed_everything, write_json
 
 log = logging.getLogger(__name__)
 COMPARED = ("F_ave", "movement_time", "effort")  # within 20 % of the data
@@ -103,7 +109,10 @@ def losses(model, seqs, ids, window, force_noise=0.0, gen=None, slow_weight=1.0)
 def fit_model(
     cfg: DictConfig, store: TrialStore, cache_to: Path | None = None, progress: bool = True
 ) -> tuple[object, dict]:
-    """Train on the fixed-gain trials; returns (model, metrics), writes the checkpoint."""
+    """Train on the fixed-gain trials; returns (model, metrics), writes the checkpoint.
+
+    Teacher forcing first (the encoder reads the recorded window, the decoder predicts the next
+    force), then closed-loop fine-tuning (the person drives the plant); docs/models.md."""
     h = cfg.human
     fixed = [i for i, t in enumerate(store.trials) if t["condition"] in FIXED]
     if len(fixed) < 4:
@@ -116,43 +125,14 @@ def fit_model(
     stacked = torch.cat([seqs[i] for i in train_idx])
     model.mean.copy_(stacked.mean(0))
     model.std.copy_(stacked.std(0).clamp_min(1e-6))
-    opt = torch.optim.Adam(model.parameters(), lr=float(h.lr))
-    gen = torch.Generator().manual_seed(int(h.fit_seed))
-    window, klw = int(h.window), float(h.kl_weight)
-    stopper, history = EarlyStopping(int(h.patience)), []
-    quiet = None if progress else True
-    bar = tqdm(range(int(h.epochs)), desc="fit human", disable=quiet, leave=False)
-    # batches of trials of similar length (little padding), in a new random order each epoch
-    by_length = sorted(train_idx, key=lambda i: len(seqs[i]))
-    batches = [by_length[k : k + int(h.batch)] for k in range(0, len(by_length), int(h.batch))]
-    for epoch in bar:
-        model.train()
-        for b in torch.randperm(len(batches), generator=gen).tolist():
-            recon, kl = losses(model, [seqs[i] for i in batches[b]], [ids[i] for i in batches[b]],
-                               window, float(h.force_input_noise), gen,
-                               float(h.slow_weight))  # fmt: skip
-            loss = recon + klw * kl
-            opt.zero_grad()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-            opt.step()
-        model.eval()
-        with torch.no_grad():
-            v_recon, v_kl = losses(model, [seqs[i] for i in val_idx], [ids[i] for i in val_idx],
-                                   window)  # fmt: skip
-        val = float(v_recon + klw * v_kl)
-        history.append({"epoch": epoch, "val_recon": float(v_recon), "val_kl": float(v_kl)})
-        bar.set_postfix(recon=f"{float(v_recon):.4f}", kl=f"{float(v_kl):.3f}")
-        if stopper.step(val, model):
-            break
-    bar.close()
-    stopper.restore(model)
+    history = teacher_forcing(h, model, seqs, ids, train_idx, val_idx, progress)
     rollout_history = []
     if int(h.rollout_epochs) > 0:
         rollout_history = finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress)
     model.eval()
     with torch.no_grad():
-        v_recon, v_kl = losses(model, [seqs[i] for i in val_idx], [ids[i] for i in val_idx], window)
+        v_recon, v_kl = losses(model, [seqs[i] for i in val_idx], [ids[i] for i in val_idx],
+                               int(h.window))  # fmt: skip
     metrics = {
         "val_recon_mse_normalized": float(v_recon),
         "val_recon_rmse_N": float(torch.sqrt(v_recon) * model.std[0]),
@@ -164,17 +144,58 @@ def fit_model(
         "history": history,
         "rollout_history": rollout_history,
     }
-    manifest = {
-        "config": fit_settings(cfg), "data_hash": store.data_hash, "store": str(store.path),
-        "normalizer": {"channels": list(CHANNELS), "mean": model.mean.tolist(),
-                       "std": model.std.tolist()},
-        "val_recon_rmse_N": metrics["val_recon_rmse_N"],
-    }  # fmt: skip
+    manifest = fit_manifest(cfg, model, store, metrics)
     if cache_to is not None:  # its metrics beside it, whoever asked for the fit
         write_json(Path(cache_to).with_suffix(".json"), metrics)
         save_checkpoint(cache_to, "human", model.state_dict(), manifest)
     metrics["manifest"] = manifest
     return model, metrics
+
+
+def teacher_forcing(h: DictConfig, model, seqs: dict, ids: dict, train_idx: list[int],
+                    val_idx: list[int], progress: bool) -> list[dict]:  # fmt: skip
+    """Epochs of teacher-forced ELBO steps with early stopping on the validation trials; the
+    best epoch's weights are restored. Returns the per-epoch validation history."""
+    opt = torch.optim.Adam(model.parameters(), lr=float(h.lr))
+    gen = torch.Generator().manual_seed(int(h.fit_seed))
+    window, klw = int(h.window), float(h.kl_weight)
+    stopper, history = EarlyStopping(int(h.patience)), []
+    bar = tqdm(range(int(h.epochs)), desc="fit human", disable=None if progress else True,
+               leave=False)  # fmt: skip
+    # batches of trials of similar length (little padding), in a new random order each epoch
+    by_length = sorted(train_idx, key=lambda i: len(seqs[i]))
+    batches = [by_length[k : k + int(h.batch)] for k in range(0, len(by_length), int(h.batch))]
+    for epoch in bar:
+        model.train()
+        for b in torch.randperm(len(batches), generator=gen).tolist():
+            recon, kl = losses(model, [seqs[i] for i in batches[b]], [ids[i] for i in batches[b]],
+                               window, float(h.force_input_noise), gen,
+                               float(h.slow_weight))  # fmt: skip
+            opt.zero_grad()
+            (recon + klw * kl).backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+            opt.step()
+        model.eval()
+        with torch.no_grad():
+            v_recon, v_kl = losses(model, [seqs[i] for i in val_idx], [ids[i] for i in val_idx],
+                                   window)  # fmt: skip
+        history.append({"epoch": epoch, "val_recon": float(v_recon), "val_kl": float(v_kl)})
+        bar.set_postfix(recon=f"{float(v_recon):.4f}", kl=f"{float(v_kl):.3f}")
+        if stopper.step(float(v_recon + klw * v_kl), model):
+            break
+    bar.close()
+    stopper.restore(model)
+    return history
+
+
+def fit_manifest(cfg: DictConfig, model, store: TrialStore, metrics: dict) -> dict:
+    """What the checkpoint records: the fit settings, the data and the input normalizer."""
+    return {
+        "config": fit_settings(cfg), "data_hash": store.data_hash, "store": str(store.path),
+        "normalizer": {"channels": list(CHANNELS), "mean": model.mean.tolist(),
+                       "std": model.std.tolist()},
+        "val_recon_rmse_N": metrics["val_recon_rmse_N"],
+    }  # fmt: skip
 
 
 def cached_metrics(path: Path) -> dict:
@@ -281,13 +302,11 @@ def simulate(cfg: DictConfig, checkpoint: Path, gain: str, fitts_id: int, episod
              seed: int):  # fmt: skip
     """Closed loop with the learned person (this ``cfg.human``, from ``checkpoint``) under a
     fixed gain at one ID, on the same plant and task as ``cfg``."""
-    from comanip.config import FixedAgentConfig, IntentConfig, derive
-
     human = cfg.human.copy()
     human.checkpoint = str(checkpoint)
     sim_cfg = derive(
         cfg, agent=FixedAgentConfig(gain=gain), id=int(fitts_id), human=human,
-        intent=IntentConfig(kind="none", window=int(cfg.intent.window)),
+        intent=NoIntentConfig(window=int(cfg.intent.window)),
     )  # fmt: skip
     eps = run_episodes(sim_cfg, episodes, seed=seed, progress=False)
     return eps, measure(sim_cfg, eps)
@@ -355,8 +374,10 @@ def fidelity_report(cfg: DictConfig, checkpoint: Path, store: TrialStore, out_di
         ]
     result = compare(sims, cells)
     result["diversity"] = diversity(cfg, checkpoint, store, episodes)
-    _fig_profiles(profiles, store, out_dir / "fig_fidelity_profiles.png")
-    _fig_metrics(result["cells"], out_dir / "fig_fidelity_metrics.png")
+    fig_fidelity_profiles(profiles, data_profiles(store), FIXED,
+                          out_dir / "fig_fidelity_profiles.png")  # fmt: skip
+    fig_fidelity_metrics(result["cells"], (*COMPARED, "v_ave", "jerk", "success"),
+                         out_dir / "fig_fidelity_metrics.png")  # fmt: skip
     return result
 
 
@@ -380,54 +401,15 @@ def diversity(cfg: DictConfig, checkpoint: Path, store: TrialStore, episodes: in
     return out
 
 
-def _fig_profiles(profiles, store: TrialStore, path: Path) -> None:
-    """Fig. 4.7a beside Fig. 4.1: force and velocity, learned person vs stored trials."""
+def data_profiles(store: TrialStore) -> dict[tuple[str, int], list[dict]]:
+    """Normalized profiles of the store's fixed-gain trials per (gain, id)."""
     D = float(store.manifest["D"])
     data: dict = {}
     for i, row in enumerate(store.trials):
         if row["condition"] in FIXED:
             p = normalized_profile(store.trial(i), D, zone_width(D, row["id"]))
             data.setdefault((row["condition"], row["id"]), []).append(p)
-    ids = sorted({k[1] for k in profiles})
-    s = np.linspace(0, 1, PROFILE_POINTS)
-    fig, axes = plt.subplots(len(ids), 4, figsize=(16, 3.3 * len(ids)), squeeze=False)
-    for r, fid in enumerate(ids):
-        panels = (("data", "F_h"), ("sim", "F_h"), ("data", "v"), ("sim", "v"))
-        for c, (src, key) in enumerate(panels):
-            ax = axes[r, c]
-            for gain in FIXED:
-                group = (data if src == "data" else profiles).get((gain, fid), [])
-                if not group:
-                    continue
-                arr = np.array([p[key] for p in group])
-                mu, sd = arr.mean(0), arr.std(0)
-                ax.plot(s, mu, color=COLORS[gain], label=f"G_{gain}")
-                ax.fill_between(s, mu - sd, mu + sd, color=COLORS[gain], alpha=0.2)
-            who = "stored trials" if src == "data" else "C-VAE person"
-            ax.set_title(f"ID {fid}: {key} ({who})")
-            ax.set_xlabel("normalized time")
-            ax.grid(alpha=0.3)
-    axes[0, 0].legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-
-
-def _fig_metrics(rows: list[dict], path: Path) -> None:
-    keys = (*COMPARED, "v_ave", "jerk", "success")
-    fig, axes = plt.subplots(1, len(keys), figsize=(3.2 * len(keys), 3.4))
-    labels = [f"{r['condition']}\nID{r['id']}" for r in rows]
-    x = np.arange(len(rows))
-    for ax, k in zip(axes, keys, strict=True):
-        ax.bar(x - 0.2, [r[f"{k}_data"] for r in rows], 0.4, label="stored trials", color="0.6")
-        ax.bar(x + 0.2, [r[f"{k}_sim"] for r in rows], 0.4, label="C-VAE person", color="tab:blue")
-        ax.set_xticks(x, labels, fontsize=7)
-        ax.set_title(k)
-        ax.grid(alpha=0.3, axis="y")
-    axes[0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    return data
 
 
 # --------------------------------------------------------------------------- the command
@@ -477,6 +459,4 @@ def heldout_config(cfg: DictConfig) -> DictConfig:
 
 def with_cvae(cfg: DictConfig) -> DictConfig:
     """``python -m comanip.fit_human`` without ``human=cvae``: the C-VAE's defaults."""
-    from comanip.config import CVAEHumanConfig, derive
-
     return derive(cfg, human=CVAEHumanConfig())

@@ -18,20 +18,16 @@ import logging
 import shutil
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torch import nn
+from tqdm.auto import tqdm
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-from omegaconf import DictConfig, OmegaConf  # noqa: E402
-from torch import nn  # noqa: E402
-from tqdm.auto import tqdm  # noqa: E402
-
-from comanip.artifacts.checkpoints import save_checkpoint  # noqa: E402
-from comanip.artifacts.store import DataError, TrialStore  # noqa: E402
-from comanip.config import validate  # noqa: E402
-from comanip.intent.estimator import (  # noqa: E402
+from comanip.artifacts.checkpoints import save_checkpoint
+from comanip.artifacts.store import DataError, TrialStore
+from comanip.config import validate
+from comanip.intent.estimator import (
     CLASSES,
     DECELERATE,
     IntentNet,
@@ -40,7 +36,8 @@ from comanip.intent.estimator import (  # noqa: E402
     phase_labels,
     windows,
 )
-from comanip.utils import EarlyStopping, seed_everything, write_json  # noqa: E402
+from comanip.reporting.intent import fig_confusion, fig_trial
+from comanip.utils import EarlyStopping, seed_everything, write_json
 
 log = logging.getLogger(__name__)
 VALIDATION_FRACTION = 0.1  # of the training trials, for early stopping
@@ -181,55 +178,6 @@ def lead_times(net: IntentNet, store: TrialStore, idx: list[int], cfg: DictConfi
     }
 
 
-def fig_confusion(report: dict, path: Path) -> Path:
-    """Fig. 4.3: counts, with each true class' share in parentheses."""
-    cm = np.array(report["confusion"])
-    share = cm / cm.sum(1, keepdims=True).clip(min=1)
-    fig, ax = plt.subplots(figsize=(5.5, 4.5))
-    ax.imshow(share, cmap="Blues", vmin=0, vmax=1)
-    for r in range(cm.shape[0]):
-        for c in range(cm.shape[1]):
-            ax.text(c, r, f"{cm[r, c]}\n({100 * share[r, c]:.1f} %)", ha="center", va="center",
-                    color="white" if share[r, c] > 0.5 else "black", fontsize=9)  # fmt: skip
-    names = [n.replace("_", " ") for n in report["confusion_labels"]]
-    ax.set_xticks(range(len(names)), names)
-    ax.set_yticks(range(len(names)), names)
-    ax.set_xlabel("predicted")
-    ax.set_ylabel("true")
-    ax.set_title(f"accuracy {100 * report['accuracy']:.1f} %, macro F1 {report['f1_macro']:.3f}")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
-def fig_trial(net, store: TrialStore, i: int, cfg: DictConfig, path: Path) -> Path:
-    """Fig. 4.4: a trial's force and velocity (a) over the class probabilities (b)."""
-    a = store.trial(i)
-    p = trial_probs(net, store, i, cfg)
-    t = a["t"]
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
-    ax1.plot(t, a["F_h"], color="black", label="F_h")
-    ax1.set_ylabel("F_h (N)")
-    axv = ax1.twinx()
-    axv.plot(t, a["v"], "--", color="tab:blue", label="v")
-    axv.set_ylabel("v (m/s)", color="tab:blue")
-    row = store.trials[i]
-    ax1.set_title(f"trial {i}: subject {row['subject_label']}, G_{row['condition']}, "
-                  f"ID {row['id']}")  # fmt: skip
-    colors = {"accelerate": "tab:green", "decelerate": "tab:red", "no_change": "gold"}
-    for c, name in enumerate(CLASSES):
-        ax2.plot(t, p[:, c], color=colors[name], label=name.replace("_", " "))
-    ax2.set_ylabel("probability")
-    ax2.set_xlabel("t (s)")
-    ax2.legend(loc="center right", fontsize=8)
-    ax2.set_ylim(-0.02, 1.02)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
 def fit_and_report(
     cfg: DictConfig,
     store: TrialStore,
@@ -273,7 +221,11 @@ def fit_and_report(
         write_json(out_dir / "intent_history.json", {"history": history})
         fig_confusion(report, out_dir / "fig4_3_confusion.png")
         nominal = [i for i in test_idx if store.trials[i]["condition"] == "nom"] or test_idx
-        fig_trial(net, store, nominal[0], cfg, out_dir / "fig4_4_trial.png")
+        i, a = nominal[0], store.trial(nominal[0])
+        row = store.trials[i]
+        fig_trial(a["t"], a["F_h"], a["v"], trial_probs(net, store, i, cfg), CLASSES,
+                  f"trial {i}: subject {row['subject_label']}, G_{row['condition']}, "
+                  f"ID {row['id']}", out_dir / "fig4_4_trial.png")  # fmt: skip
     return report
 
 

@@ -18,6 +18,7 @@ from comanip.artifacts.keys import digest, section_key
 from comanip.artifacts.store import TrialStore
 from comanip.config import CONDITIONS as FIXED
 from comanip.config import validate
+from comanip.reporting.pareto import fig_pareto
 from comanip.sim.reward import Scalers, chunk_measures
 from comanip.utils import write_json
 
@@ -92,35 +93,6 @@ def cache_path(cfg, data_hash: str) -> Path:
 
 
 # --------------------------------------------------------------------------- the command
-def fig_pareto(result: dict, path) -> None:
-    """Fig. 4.6: scaled effort against scaled jerk per trial, the front, and the winners."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    pts = np.array(result["points"])
-    idx = result["trials"]
-    pos = {t: k for k, t in enumerate(idx)}
-    front = np.array([pts[pos[t]] for t in result["front"]])
-    front = front[np.argsort(front[:, 0])]
-    best = next(c for c in result["counts"] if c["w"] == result["w"])
-    win = np.array([pts[pos[t]] for t in best["winner_trials"]])
-    fig, ax = plt.subplots(figsize=(6, 4.5))
-    ax.scatter(pts[:, 0], pts[:, 1], s=8, color="0.7", label="trials")
-    ax.plot(front[:, 0], front[:, 1], color="0.4", lw=3, alpha=0.7, label="Pareto front")
-    ax.scatter(win[:, 0], win[:, 1], s=22, color="black",
-               label=f"lowest cost per group, w = {result['w']:.2f}")  # fmt: skip
-    ax.set_xlabel("scaled effort (min-max)")
-    ax.set_ylabel("scaled jerk (quantile)")
-    ax.set_title(f"{result['winners_on_front']} of {result['groups']} winners on the front")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
 def analyze(cfg, store: TrialStore) -> dict:
     pc = cfg.pareto
     scalers, per_trial = fit_scalers(store, float(cfg.env.jerk_cutoff), int(cfg.env.decision_ticks),

@@ -38,9 +38,9 @@ from torchrl.modules import EGreedyModule
 from torchrl.objectives import DQNLoss, HardUpdate
 from tqdm.auto import tqdm
 
-from comanip.agents.policies import fit_obs_norm, make_ddqn_policy, policy_manifest
+from comanip.agents.policies import AnnAgentConfig, fit_obs_norm, make_ddqn_policy, policy_manifest
 from comanip.artifacts.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
-from comanip.config import AnnAgentConfig, ConfigError, derive, validate
+from comanip.config import ConfigError, derive, validate
 from comanip.episodes.env import make_env
 from comanip.episodes.rollout import measure, run_episodes
 from comanip.loggers import close_logger, log_row, make_logger

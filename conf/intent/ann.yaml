@@ -1,5 +1,4 @@
 # The ANN intent estimator of thesis Table 3.1; checkpoint=auto fits it on demand (cached).
 defaults:
-  - /schema/intent/intent@_here_
+  - /schema/intent/ann@_here_
   - _self_
-kind: ann

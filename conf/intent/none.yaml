@@ -1,5 +1,4 @@
 # No intent estimator: K_HII = 0, so an adaptive schedule holds G_nom.
 defaults:
-  - /schema/intent/intent@_here_
+  - /schema/intent/none@_here_
   - _self_
-kind: none

@@ -1,4 +1,3 @@
 defaults:
-  - /schema/logger/logger@_here_
+  - /schema/logger/csv@_here_
   - _self_
-kind: csv

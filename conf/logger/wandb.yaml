@@ -1,5 +1,4 @@
 # Offline automatically when no WANDB_API_KEY is set.
 defaults:
-  - /schema/logger/logger@_here_
+  - /schema/logger/wandb@_here_
   - _self_
-kind: wandb

@@ -1,0 +1,51 @@
+"""The learned person's fidelity figures: its profiles and metrics beside the stored trials'."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from comanip.episodes.analysis import PROFILE_POINTS
+from comanip.reporting.figures import COLORS, plt, save
+
+
+def fig_fidelity_profiles(profiles: dict, data: dict, gains: tuple[str, ...], path: Path) -> Path:
+    """Fig. 4.7a beside Fig. 4.1: force and velocity, learned person vs stored trials (each a
+    dict (gain, id) -> normalized profiles)."""
+    ids = sorted({k[1] for k in profiles})
+    s = np.linspace(0, 1, PROFILE_POINTS)
+    fig, axes = plt.subplots(len(ids), 4, figsize=(16, 3.3 * len(ids)), squeeze=False)
+    for r, fid in enumerate(ids):
+        panels = (("data", "F_h"), ("sim", "F_h"), ("data", "v"), ("sim", "v"))
+        for c, (src, key) in enumerate(panels):
+            ax = axes[r, c]
+            for gain in gains:
+                group = (data if src == "data" else profiles).get((gain, fid), [])
+                if not group:
+                    continue
+                arr = np.array([p[key] for p in group])
+                mu, sd = arr.mean(0), arr.std(0)
+                ax.plot(s, mu, color=COLORS[gain], label=f"G_{gain}")
+                ax.fill_between(s, mu - sd, mu + sd, color=COLORS[gain], alpha=0.2)
+            who = "stored trials" if src == "data" else "C-VAE person"
+            ax.set_title(f"ID {fid}: {key} ({who})")
+            ax.set_xlabel("normalized time")
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend()
+    return save(fig, path, dpi=100)
+
+
+def fig_fidelity_metrics(rows: list[dict], keys: tuple[str, ...], path: Path) -> Path:
+    """Per fixed-gain cell, the stored trials' and the learned person's mean of each key."""
+    fig, axes = plt.subplots(1, len(keys), figsize=(3.2 * len(keys), 3.4))
+    labels = [f"{r['condition']}\nID{r['id']}" for r in rows]
+    x = np.arange(len(rows))
+    for ax, k in zip(axes, keys, strict=True):
+        ax.bar(x - 0.2, [r[f"{k}_data"] for r in rows], 0.4, label="stored trials", color="0.6")
+        ax.bar(x + 0.2, [r[f"{k}_sim"] for r in rows], 0.4, label="C-VAE person", color="tab:blue")
+        ax.set_xticks(x, labels, fontsize=7)
+        ax.set_title(k)
+        ax.grid(alpha=0.3, axis="y")
+    axes[0].legend(fontsize=7)
+    return save(fig, path, dpi=100)
