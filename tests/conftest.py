@@ -16,7 +16,10 @@ components.load()  # the schemas beside their classes, registered before any tes
 # artifacts the tests build on demand (the default trial store, the Pareto scalers) go into a
 # cache of this test run, shared with the commands tests run in subprocesses, and never into
 # the user's own cache (a test run's time and results must not depend on what is there)
-os.environ["COMANIP_CACHE"] = tempfile.mkdtemp(prefix="comanip-test-cache-")
+# (pytest-xdist workers inherit the first process' choice, so they build each artifact once,
+# under the resolver's lock, and share it)
+os.environ.setdefault("COMANIP_TEST_RUN_CACHE", tempfile.mkdtemp(prefix="comanip-test-cache-"))
+os.environ["COMANIP_CACHE"] = os.environ["COMANIP_TEST_RUN_CACHE"]
 
 
 @pytest.fixture

@@ -46,7 +46,7 @@ def test_the_fixed_gain_lives_in_the_fixed_gain_policy():
 
     cfg = comanip.prepare(comanip.compose(["agent=fixed_max", "id=4"]))
     policy = make_policy(cfg)
-    assert isinstance(policy, FixedGainPolicy) and policy.G == cfg.plant.G_max
+    assert isinstance(policy, FixedGainPolicy) and cfg.plant.G_max == policy.G
     env = make_env(cfg, batch_size=2)
     assert float(env.reset()["G_H"][0]) == cfg.plant.G_nom  # no reset input: adaptive
     pinned = env.reset(TensorDict(reset_inputs(policy, 2), batch_size=[2]))

@@ -48,7 +48,11 @@ def launch(args: list[str], cwd: Path, env: dict | None = None, wrap: list[str] 
 
 
 def finish(procs: dict[str, subprocess.Popen], timeout: float = 600) -> dict[str, tuple]:
-    return {k: (p.wait(timeout), *p.communicate()) for k, p in procs.items()}
+    out = {}
+    for k, p in procs.items():  # communicate first: a full pipe would block the child
+        stdout, stderr = p.communicate(timeout=timeout)
+        out[k] = (p.returncode, stdout, stderr)
+    return out
 
 
 def one_line_exit_2(result, name: str) -> str:
@@ -177,7 +181,15 @@ def _every_command(extra: list[str], run_root: Path) -> dict[str, list[str]]:
             for c, args in per.items()}  # fmt: skip
 
 
-def test_every_command_with_a_read_only_cache_is_one_line(tmp_path):
+# the commands a default run tries every failure on; the slow run tries the others too
+FIRST = ("collect", "train", "evaluate")
+SUBSETS = [pytest.param(FIRST, id="first"),
+           pytest.param(tuple(c for c in COMMANDS if c not in FIRST), id="rest",
+                        marks=pytest.mark.slow)]  # fmt: skip
+
+
+@pytest.mark.parametrize("subset", SUBSETS)
+def test_every_command_with_a_read_only_cache_is_one_line(tmp_path, subset):
     cache = tmp_path / "cache"
     cache.mkdir()
     wrap = _private_mount("ro", cache)
@@ -190,7 +202,8 @@ def test_every_command_with_a_read_only_cache_is_one_line(tmp_path):
     runs.mkdir()
     env = dict(os.environ, COMANIP_CACHE=str(cache))
     procs = {c: launch(args, cwd=tmp_path, env=env, wrap=wrap)
-             for c, args in _every_command([], runs).items() if c != "report"}  # fmt: skip
+             for c, args in _every_command([], runs).items()
+             if c != "report" and c in subset}  # fmt: skip
     for name, result in finish(procs).items():
         line = one_line_exit_2(result, name)
         assert "Read-only file system" in line or "Permission denied" in line, (name, line)

@@ -179,8 +179,10 @@ def test_every_schema_module_is_loaded_before_composing():
         assert name in sys.modules, f"{name} declares a schema but components.load misses it"
 
 
-@pytest.mark.parametrize(("group", "name"),
-                         [(g, n) for g in COMPONENT_GROUPS for n in SCHEMAS.get(g, {})])  # fmt: skip
+COMPONENT_OPTIONS = [(g, n) for g in COMPONENT_GROUPS for n in SCHEMAS.get(g, {})]
+
+
+@pytest.mark.parametrize(("group", "name"), COMPONENT_OPTIONS)
 def test_every_component_schema_builds(group, name):
     """Each option of a component group is a schema with a ``build`` method, no kind switch."""
     schema = SCHEMAS[group][name]

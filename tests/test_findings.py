@@ -25,9 +25,11 @@ def cell_means(panel_seed: int, seed: int) -> dict[tuple[str, int], dict[str, fl
     return out
 
 
-@pytest.fixture(
-    scope="module", params=[(0, 0), (1, 1), (2, 5)], ids=lambda p: f"panel{p[0]}-seed{p[1]}"
-)
+# the default panel by default; two other (panel.seed, seed) pairs in the slow run
+@pytest.fixture(scope="module", ids=lambda p: f"panel{p[0]}-seed{p[1]}", params=[
+    (0, 0), pytest.param((1, 1), marks=pytest.mark.slow),
+    pytest.param((2, 5), marks=pytest.mark.slow),
+])  # fmt: skip
 def means(request):
     return cell_means(*request.param)
 

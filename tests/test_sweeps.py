@@ -21,7 +21,10 @@ def _run(args, timeout=900):
     return out
 
 
-@pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])
+# the third-party launchers a cluster user reaches for (comanip's own, the default, runs in
+# tests/test_commands.py and tests/test_report.py)
+@pytest.mark.parametrize("launcher", [pytest.param("joblib", marks=pytest.mark.slow),
+                                      pytest.param("submitit_local", marks=pytest.mark.slow)])
 def test_multirun_of_two_jobs_and_the_report(launcher, tmp_path, intent_checkpoint):
     sweep = tmp_path / "sweep"
     extra = ["hydra.launcher.n_jobs=2"] if launcher == "joblib" else [

@@ -60,10 +60,14 @@ class SimWorld:
         import torch
         from tensordict import TensorDict
 
+        from comanip.config import derive
         from comanip.episodes.env import make_env
+        from comanip.intent.estimator import NoIntentConfig
 
         self.torch = torch
-        self.env = make_env(cfg, batch_size=1, seed=seed)
+        # the person and the cart only: the controller is the runtime's, not the env's
+        world = derive(cfg, intent=NoIntentConfig(window=int(cfg.intent.window)))
+        self.env = make_env(world, batch_size=1, seed=seed)
         G_fixed = component(cfg, "agent").pinned_gain(cfg)  # the person starts at that gain
         start = None if G_fixed is None else {"G_fixed": torch.tensor([G_fixed])}
         self.env.reset(None if start is None else TensorDict(start, batch_size=[1]))

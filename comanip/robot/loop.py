@@ -180,14 +180,17 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     from comanip.artifacts.store import write_store
 
     validate(cfg)
-    cfg = prepare(cfg)
-    seed_everything(int(cfg.seed))
-    run_dir = Path(run_dir)
-    d = cfg.deploy
     if not cfg.safety.enabled:
         raise ConfigError("safety.enabled", "deploy never runs without the shield")
-    ctrl = (Controller.from_export(d.controller, expect=reference_spec(cfg))
-            if d.controller != "auto" else Controller.from_checkpoints(cfg))  # fmt: skip
+    d = cfg.deploy
+    if d.controller != "auto":  # an export holds the estimator and agent: check it first
+        ctrl = Controller.from_export(d.controller, expect=reference_spec(cfg))
+        cfg = prepare(cfg, skip=("intent", "agent"))  # only the simulated person, if any
+    else:
+        cfg = prepare(cfg)
+        ctrl = Controller.from_checkpoints(cfg)
+    seed_everything(int(cfg.seed))
+    run_dir = Path(run_dir)
     world, robot, sensor = make_parts(cfg)
     if world is not None:
         robot.G_H = ctrl.G
