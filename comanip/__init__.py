@@ -6,6 +6,8 @@ Public API::
     cfg = comanip.compose(["agent=fixed_max", "id=4"])
     cfg = comanip.prepare(cfg)                 # every ``auto`` artifact -> a cached path
     env = comanip.make_env(cfg, batch_size=64)  # or make_env(cfg, 64, prepare=True)
+    td = env.rollout(10, comanip.make_policy(cfg))  # the configured controller
+    single = comanip.make_env(cfg)             # one env, batch_size=[] (TorchRL's recipes)
     plant = comanip.make_plant(cfg)
 
 Constructors never fit or collect anything: an unresolved ``auto`` is refused with a message
@@ -24,7 +26,8 @@ __version__ = "0.1.0"
 CONF_PATH = "pkg://comanip.conf"
 CONF_DIR = Path(str(files("comanip.conf")))
 
-__all__ = ["CONF_DIR", "CONF_PATH", "compose", "make_env", "make_plant", "prepare", "__version__"]
+__all__ = ["CONF_DIR", "CONF_PATH", "compose", "make_env", "make_plant", "make_policy", "prepare",
+           "__version__"]
 
 
 def compose(overrides: list[str] | None = None, *, check: bool = True) -> DictConfig:
@@ -62,18 +65,34 @@ def _prepare(cfg: DictConfig, say=print) -> DictConfig:
     return resolve(cfg, say=say)
 
 
-def make_env(cfg: DictConfig, batch_size: int = 1, *, prepare: bool = False, **kwargs):
-    """The batched co-manipulation env (a TorchRL ``EnvBase``) for a composed config; with
-    ``prepare=True`` its ``auto`` artifacts are resolved (built if needed) first."""
+def make_env(cfg: DictConfig, batch_size: int | None = None, *, prepare: bool = False,
+             record: bool | None = None, seed: int | None = None):  # fmt: skip
+    """The co-manipulation env (a TorchRL ``EnvBase``) for a composed config.
+
+    ``batch_size``: episodes simulated at once (None: a single env, ``batch_size=[]``);
+    ``prepare=True`` resolves its ``auto`` artifacts (building them if needed) first; ``record``
+    keeps every tick's trace; ``seed`` seeds its generator (None: fresh entropy, so copies in a
+    ``SerialEnv``/``ParallelEnv`` differ; ``env.set_seed`` reseeds)."""
     from comanip.episodes.env import make_env as _make_env
 
     if prepare:
         cfg = _prepare(cfg)
-    return _make_env(cfg, batch_size=batch_size, **kwargs)
+    return _make_env(cfg, batch_size=batch_size, record=record, seed=seed)
 
 
-def make_plant(cfg: DictConfig):
-    """The discretized admittance + robot + cart model for a composed config."""
+def make_policy(cfg: DictConfig):
+    """The configured controller's policy (a TensorDict module): fixed gain, ANN-only, or a
+    trained DDQN agent from ``agent.checkpoint`` (resolved by :func:`prepare`)."""
+    from comanip.agents.policies import make_policy as _make_policy
+
+    return _make_policy(cfg)
+
+
+def make_plant(cfg: DictConfig, dtype=None):
+    """The discretized admittance + robot + cart model for a composed config (``dtype``: its
+    tensors' dtype, default float32)."""
+    import torch
+
     from comanip.sim.plant import make_plant as _make_plant
 
-    return _make_plant(cfg)
+    return _make_plant(cfg, dtype=dtype or torch.float32)

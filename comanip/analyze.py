@@ -15,16 +15,15 @@ from omegaconf import DictConfig
 
 from comanip import CONF_PATH, components
 from comanip.config import validate
-from comanip.reporting.analysis import analyze_store, summary_markdown
-from comanip.stages.resolve import resolve_store
 from comanip.utils import atomic_write, entry, run_command, seed_everything, write_json
-
-components.load()  # every schema registered before Hydra composes
 
 log = logging.getLogger(__name__)
 
 
 def run(cfg: DictConfig, run_dir: Path) -> dict:
+    from comanip.reporting.analysis import analyze_store, summary_markdown
+    from comanip.stages.resolve import resolve_store
+
     validate(cfg)
     seed_everything(int(cfg.seed))
     store = resolve_store(cfg, say=log.info)
@@ -43,4 +42,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    entry(main)
+    entry(main, before=components.load)  # schemas registered before Hydra composes

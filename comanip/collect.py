@@ -13,22 +13,25 @@ from __future__ import annotations
 import collections
 import logging
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import hydra
 from omegaconf import DictConfig
 
 from comanip import CONF_PATH, components
-from comanip.artifacts.store import TrialStore, export_csv
 from comanip.config import component, validate
-from comanip.stages.collect import build_store, store_path
 from comanip.utils import entry, run_command, seed_everything, write_json
 
-components.load()  # every schema registered before Hydra composes
+if TYPE_CHECKING:
+    from comanip.artifacts.store import TrialStore
 
 log = logging.getLogger(__name__)
 
 
 def run(cfg: DictConfig, run_dir: Path | None = None) -> TrialStore:
+    from comanip.artifacts.store import TrialStore, export_csv
+    from comanip.stages.collect import build_store, store_path
+
     validate(cfg)
     seed_everything(int(cfg.seed))
     path = store_path(cfg)
@@ -85,4 +88,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    entry(main)
+    entry(main, before=components.load)  # schemas registered before Hydra composes

@@ -415,6 +415,8 @@ class Config:
     split: SplitConfig = MISSING
     export: str | None = None  # collect: also write the store as CSV files into this folder
     sweep_dir: str | None = None  # report: the multirun folder to gather
+    report_all: bool = False  # report: every column in the table, not only the swept keys and
+    # the primary metrics
 
     def __post_init__(self) -> None:
         _check(self.id in FITTS_IDS, "id", f"must be one of {FITTS_IDS}, got {self.id}")
@@ -510,6 +512,47 @@ def register_configs() -> None:
     for group, options in SCHEMAS.items():  # the components' own register when imported
         for name, schema in options.items():
             cs.store(group=f"schema/{group}", name=name, node=schema)
+
+
+def _conf_dir() -> Path:
+    from importlib.resources import files
+
+    return Path(str(files("comanip.conf")))
+
+
+def check_overrides(args: list[str]) -> None:
+    """Before anything heavy: every override names a key of the config or a config group, and
+    a group's options exist (``agnet=ddqn``, ``agent=dqn`` are one line naming the closest
+    ones). Hydra's own flags, ``hydra.*`` and ``+``/``~`` overrides are left to Hydra."""
+    from difflib import get_close_matches
+
+    conf = _conf_dir()
+    groups = {p.name for p in conf.iterdir() if p.is_dir() and not p.name.startswith("_")}
+    known = set(Config.__dataclass_fields__) | groups | {"hydra"}
+    for arg in args:
+        if arg.startswith(("-", "+", "~")) or "=" not in arg:
+            continue
+        key, value = arg.split("=", 1)
+        top = key.split(".")[0].split("@")[0]
+        if top not in known:
+            close = get_close_matches(top, sorted(known), n=1)
+            hint = f"; did you mean {close[0]}?" if close else ""
+            raise ConfigError(top, f"no such key or config group{hint}")
+        if key == top and top in groups:
+            options = sorted(p.stem for p in (conf / top).glob("*.yaml"))
+            for option in _sweep_values(value):
+                if option not in options and option != "null":
+                    close = get_close_matches(option, options, n=1)
+                    hint = f" (did you mean {close[0]}?)" if close else ""
+                    raise ConfigError(top, f"no option '{option}'{hint}; the options: "
+                                      f"{', '.join(options)}")  # fmt: skip
+
+
+def _sweep_values(value: str) -> list[str]:
+    """``a,b`` -> [a, b]; Hydra's sweep functions (``choice(...)``, ``range(...)``) -> []."""
+    if "(" in value or value.startswith("["):
+        return []
+    return [v.strip() for v in value.split(",") if v.strip()]
 
 
 def derive(cfg: DictConfig, **nodes: Any) -> DictConfig:

@@ -4,16 +4,21 @@ The command; the work is in :mod:`comanip.robot.loop`."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import hydra
 from omegaconf import DictConfig
 
 from comanip import CONF_PATH, components
-from comanip.robot.loop import run
 from comanip.utils import entry, run_command
 
-components.load()  # every schema registered before Hydra composes
-
 __all__ = ["main", "run"]
+
+
+def run(cfg: DictConfig, run_dir: Path):
+    from comanip.robot.loop import run as work
+
+    return work(cfg, run_dir)
 
 
 @hydra.main(config_path=CONF_PATH, config_name="config", version_base="1.3")
@@ -22,4 +27,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    entry(main)
+    entry(main, before=components.load)  # schemas registered before Hydra composes

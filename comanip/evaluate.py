@@ -13,19 +13,18 @@ import hydra
 from omegaconf import DictConfig
 
 from comanip import CONF_PATH, components
-from comanip.agents.policies import controller_name
 from comanip.config import validate
-from comanip.episodes.rollout import evaluate_config, format_table, write_outputs
-from comanip.loggers import close_logger, log_row, make_logger
-from comanip.stages.resolve import prepare
 from comanip.utils import entry, run_command, seed_everything
-
-components.load()  # every schema registered before Hydra composes
 
 log = logging.getLogger(__name__)
 
 
 def run(cfg: DictConfig, run_dir: Path) -> list[dict]:
+    from comanip.agents.policies import controller_name
+    from comanip.episodes.rollout import evaluate_config, format_table, write_outputs
+    from comanip.loggers import close_logger, log_rows, make_logger
+    from comanip.stages.resolve import prepare
+
     validate(cfg)
     seed_everything(int(cfg.seed))
     if cfg.eval.controllers:  # a grid of cells: controllers x ids x people x fault levels
@@ -34,8 +33,7 @@ def run(cfg: DictConfig, run_dir: Path) -> list[dict]:
     rows, per_episode, eps = evaluate_config(cfg)
     write_outputs(run_dir, rows, per_episode, eps if cfg.eval.traces else None)
     logger = make_logger(cfg, run_dir, exp_name=f"evaluate_{controller_name(cfg)}_id{cfg.id}")
-    for row in rows:
-        log_row(logger, "eval", row)
+    log_rows(logger, "eval", rows)
     close_logger(logger)
     print(format_table(rows))
     log.info("wrote %s", run_dir / "metrics.json")
@@ -44,12 +42,12 @@ def run(cfg: DictConfig, run_dir: Path) -> list[dict]:
 
 def run_comparison(cfg: DictConfig, run_dir: Path) -> list[dict]:
     from comanip.evaluation.comparison import run_grid, write_grid
+    from comanip.loggers import close_logger, log_rows, make_logger
 
     result = run_grid(cfg, run_dir, say=log.info)
     out = write_grid(run_dir, result, cfg)
     logger = make_logger(cfg, run_dir, exp_name="evaluate_grid")
-    for step, row in enumerate(out["rows"]):
-        log_row(logger, "eval", row, step=step)
+    log_rows(logger, "eval", out["rows"])
     close_logger(logger)
     cols = ("cost", "effort", "jerk", "success_rate")
     for r in out["rows"]:
@@ -69,4 +67,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    entry(main)
+    entry(main, before=components.load)  # schemas registered before Hydra composes

@@ -10,12 +10,7 @@ import hydra
 from omegaconf import DictConfig
 
 from comanip import CONF_PATH, components
-from comanip.stages.fit_human import heldout_config, with_cvae
-from comanip.stages.fit_human import run as report
-from comanip.stages.resolve import prepare
 from comanip.utils import entry, run_command
-
-components.load()  # every schema registered before Hydra composes
 
 __all__ = ["main", "run"]
 
@@ -23,6 +18,10 @@ __all__ = ["main", "run"]
 def run(cfg: DictConfig, run_dir: Path) -> dict:
     """The C-VAE person of this config (fitted into the cache if it is missing) and its
     fidelity report against the training panel and the held-out people."""
+    from comanip.stages.fit_human import heldout_config, with_cvae
+    from comanip.stages.fit_human import run as report
+    from comanip.stages.resolve import prepare
+
     cfg = with_cvae(cfg)
     held = prepare(heldout_config(cfg), skip=("human", "agent"), store=True)
     return report(prepare(cfg, skip=("agent",), store=True), run_dir, held)
@@ -34,4 +33,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    entry(main)
+    entry(main, before=components.load)  # schemas registered before Hydra composes

@@ -10,17 +10,16 @@ import hydra
 from omegaconf import DictConfig
 
 from comanip import CONF_PATH, components
-from comanip.stages.fit_intent import run as fit
-from comanip.stages.resolve import prepare
 from comanip.utils import entry, run_command
-
-components.load()  # every schema registered before Hydra composes
 
 __all__ = ["main", "run"]
 
 
 def run(cfg: DictConfig, run_dir: Path) -> dict:
     """Fit on the config's store (collected first if needed) and report."""
+    from comanip.stages.fit_intent import run as fit
+    from comanip.stages.resolve import prepare
+
     return fit(prepare(cfg, skip=("intent", "human", "agent"), store=True), run_dir)
 
 
@@ -30,4 +29,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    entry(main)
+    entry(main, before=components.load)  # schemas registered before Hydra composes

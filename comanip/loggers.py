@@ -6,6 +6,7 @@ says otherwise, so a fresh machine without network never blocks on a login.
 
 from __future__ import annotations
 
+import csv
 import os
 from dataclasses import dataclass
 from importlib.util import find_spec
@@ -33,6 +34,26 @@ def log_row(logger, prefix: str, row: dict, step: int = 0) -> None:
     for key, value in row.items():
         if isinstance(value, int | float) and not isinstance(value, bool):
             logger.log_scalar(f"{prefix}/{key}", float(value), step=step)
+
+
+def log_rows(logger, prefix: str, rows: list[dict]) -> None:
+    """A table of rows (an evaluation): one ``PREFIX.csv`` beside a CSV logger's scalars, one
+    step per row in a tracker (wandb, tensorboard)."""
+    if logger is None or not rows:
+        return
+    from torchrl.record.loggers import CSVLogger
+
+    if isinstance(logger, CSVLogger):  # its scalars would be one file of one row per column
+        folder = Path(logger.experiment.log_dir)
+        folder.mkdir(parents=True, exist_ok=True)
+        columns = list(dict.fromkeys(k for r in rows for k in r))
+        with (folder / f"{prefix}.csv").open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
+            writer.writeheader()
+            writer.writerows(rows)
+        return
+    for step, row in enumerate(rows):
+        log_row(logger, prefix, row, step=step)
 
 
 def close_logger(logger) -> None:

@@ -10,19 +10,19 @@ import hydra
 from omegaconf import DictConfig
 
 from comanip import CONF_PATH, components
-from comanip.stages.resolve import prepare
-from comanip.stages.train import require_learning_agent
-from comanip.stages.train import run as train
 from comanip.utils import entry, run_command
-
-components.load()  # every schema registered before Hydra composes
 
 __all__ = ["main", "run"]
 
 
 def run(cfg: DictConfig, run_dir: Path) -> dict:
     """Train the configured agent; its prerequisites are resolved (built if needed) first."""
+    from comanip.stages.resolve import prepare
+    from comanip.stages.train import check_budget, require_learning_agent
+    from comanip.stages.train import run as train
+
     require_learning_agent(cfg)
+    check_budget(cfg)  # before any prerequisite is built
     return train(prepare(cfg, skip=("agent",)), run_dir)
 
 
@@ -32,4 +32,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    entry(main)
+    entry(main, before=components.load)  # schemas registered before Hydra composes

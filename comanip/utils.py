@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import random
@@ -13,16 +14,19 @@ import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
-
-import numpy as np
-import torch
+from typing import TYPE_CHECKING, Any
 
 from comanip.errors import UserError
+
+if TYPE_CHECKING:  # torch and NumPy load lazily: a command's config errors come before them
+    import torch
 
 
 def seed_everything(seed: int) -> None:
     """One seed for Python, NumPy and torch (the env has its own generator, seeded too)."""
+    import numpy as np
+    import torch
+
     random.seed(seed)
     np.random.seed(seed % 2**32)
     torch.manual_seed(seed)
@@ -56,7 +60,7 @@ def clean_json(value: Any) -> Any:
         return {k: clean_json(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
         return [clean_json(v) for v in value]
-    if isinstance(value, np.generic):
+    if hasattr(value, "item") and type(value).__module__ == "numpy":  # a NumPy scalar
         value = value.item()
     if isinstance(value, float) and not math.isfinite(value):
         return None
@@ -147,13 +151,29 @@ def run_command(run: Callable[..., Any], cfg) -> Any:
     folders = [run_dir]
     if hydra_cfg.mode == RunMode.MULTIRUN:  # (resolving the sweep dir would make it)
         folders.append(Path(hydra_cfg.sweep.dir))
+    logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO banners are not ours
+    log = logging.getLogger("comanip")
+    log.info("%s: run dir %s", hydra_cfg.job.name, run_dir)
     try:
         cfg = take_secrets(cfg, folders)
-        return run(cfg, run_dir)
+        result = run(cfg, run_dir)
+        say_outputs(hydra_cfg.job.name, run_dir)
+        return result
     except UserError as err:
         fail(str(err))
     except OSError as err:
         fail(describe_os_error(err))
+
+
+def say_outputs(command: str, run_dir: Path, most: int = 10) -> str:
+    """The last line of every command: where it wrote and what (on the console and in the job
+    log, through Hydra's logging)."""
+    names = sorted(p.name + ("/" if p.is_dir() else "") for p in Path(run_dir).iterdir()
+                   if not p.name.startswith(".") and not p.name.endswith(".log"))  # fmt: skip
+    shown = ", ".join(names[:most]) + (f", ... ({len(names)} in all)" if len(names) > most else "")
+    line = f"{command}: wrote {run_dir}" + (f": {shown}" if names else "")
+    logging.getLogger("comanip").info("%s", line)
+    return line
 
 
 class Terminated(KeyboardInterrupt):
@@ -165,12 +185,22 @@ def _on_sigterm(signum, frame) -> None:
     raise Terminated("terminated")
 
 
-def entry(main: Callable[[], Any]) -> None:
-    """``python -m comanip.<command>``: Ctrl-C and SIGTERM end in one line (what was saved,
-    how to resume) and exit status 130 / 143, wherever they arrive (Hydra's config loading
+def entry(main: Callable[[], Any], before: Callable[[], Any] | None = None) -> None:
+    """``python -m comanip.<command>``: the overrides checked first (a misspelt key or option
+    is one line, exit status 2, before the heavy imports), then ``before`` (registering the
+    schemas), then the command. Ctrl-C and SIGTERM end in one line (what was saved, how to
+    resume) and exit status 130 / 143, wherever they arrive (Hydra's config loading
     included), never in a traceback."""
+    from comanip.config import ConfigError, check_overrides
+
     signal.signal(signal.SIGTERM, _on_sigterm)
     try:
+        try:
+            check_overrides(sys.argv[1:])
+        except ConfigError as err:
+            fail(str(err))
+        if before is not None:
+            before()
         main()
     except KeyboardInterrupt as stop:
         said = str(stop.args[0]) if stop.args else ""

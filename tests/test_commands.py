@@ -278,3 +278,20 @@ def test_unique_dir_claims_the_next_free_name(tmp_path, monkeypatch):
     (tmp_path / "run-2").mkdir()
     assert config.unique_dir(base) == base + "-3"
     assert config.unique_dir(base) == base + "-3"  # the same answer within a process
+
+
+@pytest.mark.parametrize(("override", "line"), [
+    ("agnet=ddqn", "error: agnet: no such key or config group; did you mean agent?"),
+    ("agent=dqn", "error: agent: no option 'dqn' (did you mean ddqn?); the options: ann, ddqn, "
+                  "fixed_max, fixed_min, fixed_nom"),
+])  # fmt: skip
+def test_a_misspelt_override_is_one_line_before_the_heavy_imports(override, line):
+    """No hint to append a key with ``+``; torch is not even imported yet."""
+    probe = ("import runpy, sys\n"
+             f"sys.argv = ['comanip.train', {override!r}]\n"
+             "try:\n    runpy.run_module('comanip.train', run_name='__main__')\n"
+             "except SystemExit as stop:\n"
+             "    print('torch' in sys.modules, stop.code)\n")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    assert out.stdout.split() == ["False", "2"], out.stderr[-2000:]
+    assert out.stderr.strip().splitlines() == [line]

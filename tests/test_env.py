@@ -145,3 +145,59 @@ def test_time_cost_charges_every_chunk_before_the_end_and_leaves_the_cost_alone(
     assert torch.allclose(r1, r0 - 0.25 * alive.float(), atol=1e-6)
     assert torch.equal(end1["episode_cost"], end0["episode_cost"])  # the thesis' cost
     assert torch.allclose(end1["episode_return"], r1.sum(0), atol=1e-4)
+
+
+# ------------------------------------------------------------------ as TorchRL users expect
+def test_make_env_without_a_batch_size_is_a_single_env_for_torchrls_recipes():
+    """batch_size=[]: ObservationNorm.init_stats and a Collector with the sota spec run as
+    TorchRL's DQN example writes them."""
+    from torchrl.collectors import Collector
+    from torchrl.data import Composite
+    from torchrl.envs import ObservationNorm, TransformedEnv
+    from torchrl.modules import MLP, QValueActor
+
+    cfg = comanip.prepare(comanip.compose(["agent=ann", "id=4"]))
+    env = comanip.make_env(cfg, seed=0)
+    assert env.batch_size == torch.Size([]) and env.action_spec.shape == torch.Size([])
+    check_env_specs(env)
+    env = TransformedEnv(env, ObservationNorm(in_keys=["obs"], standard_normal=True))
+    env.transform.init_stats(num_iter=30, reduce_dim=0, cat_dim=0)
+    assert env.transform.loc.shape == env.observation_spec["obs"].shape
+    n_obs = env.observation_spec["obs"].shape[-1]
+    mlp = MLP(in_features=n_obs, out_features=env.action_spec.space.n, num_cells=[16])
+    actor = QValueActor(mlp, in_keys=["obs"], spec=Composite(action=env.action_spec))
+    collector = Collector(env, actor, frames_per_batch=16, total_frames=32)
+    batches = [b for b in collector]
+    collector.shutdown()
+    assert [b.shape for b in batches] == [torch.Size([16])] * 2
+
+
+def test_copies_draw_distinct_streams_unless_seeded():
+    from torchrl.envs import SerialEnv
+
+    cfg = comanip.prepare(comanip.compose(["agent=fixed_nom", "id=4"]))
+    force = SerialEnv(2, lambda: comanip.make_env(cfg)).rollout(2)["next", "obs"][..., 1::4]
+    assert not torch.equal(force[0], force[1])  # two people, not one twice
+    again = SerialEnv(2, lambda: comanip.make_env(cfg))
+    again.set_seed(7)
+    other = SerialEnv(2, lambda: comanip.make_env(cfg))
+    other.set_seed(7)
+    a, b = again.rollout(2)["next", "obs"], other.rollout(2)["next", "obs"]
+    assert torch.equal(a, b) and not torch.equal(a[0], a[1])  # set_seed: s, s+1 per copy
+
+
+def test_public_api_signatures_match_the_modules():
+    import inspect
+
+    from comanip.agents.policies import make_policy
+    from comanip.episodes.env import make_env
+    from comanip.sim.plant import make_plant
+
+    for public, module in ((comanip.make_env, make_env), (comanip.make_plant, make_plant),
+                           (comanip.make_policy, make_policy)):  # fmt: skip
+        mine = inspect.signature(module).parameters
+        theirs = inspect.signature(public).parameters
+        assert set(mine) <= set(theirs), (public.__name__, set(mine) - set(theirs))
+    cfg = comanip.compose([])
+    assert comanip.make_plant(cfg, dtype=torch.float64).simulate(
+        torch.zeros(1, 5, dtype=torch.float64), 1.0)[0].dtype == torch.float64

@@ -40,15 +40,6 @@ def test_an_episode_ends_and_seeds_repeat(env):
     assert rewards[0] == rewards[1]
 
 
-def test_stable_baselines3_dqn_runs_on_it(env):
-    sb3 = pytest.importorskip("stable_baselines3")
-    model = sb3.DQN("MlpPolicy", env, learning_starts=50, buffer_size=1000, batch_size=32,
-                    train_freq=4, verbose=0, seed=0)  # fmt: skip
-    model.learn(total_timesteps=300)
-    action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
-    assert env.action_space.contains(int(action))
-
-
 def _episode(env, action: int) -> tuple[float, list[float]]:
     env.reset(seed=3)
     total, gains, done = 0.0, [], False

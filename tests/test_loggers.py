@@ -34,3 +34,17 @@ def test_tensorboard_writes_event_files_under_logs(tmp_path):
     events = list((tmp_path / "run" / "logs").rglob("events.out.tfevents.*"))
     assert events and all(e.stat().st_size > 0 for e in events)
     assert not (tmp_path / "run" / "tensorboard").exists()
+
+
+def test_an_evaluation_logs_one_table_per_run_with_the_csv_logger(tmp_path):
+    out = subprocess.run(
+        [sys.executable, "-m", "comanip.evaluate", "agent=fixed_nom", "human=parametric", "id=4",
+         "eval.episodes=4", "eval.traces=false", "reward.scalers=none", "logger=csv",
+         f"hydra.run.dir={tmp_path / 'run'}"],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr[-3000:]
+    files = [p for p in (tmp_path / "run" / "logs").rglob("*") if p.is_file()]
+    assert [p.name for p in files] == ["eval.csv"], files
+    header, row = files[0].read_text().splitlines()
+    assert "cost" in header.split(",") and row.startswith("fixed_nom,parametric,4")

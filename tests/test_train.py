@@ -113,3 +113,32 @@ def test_short_batches_that_would_cut_episodes_are_refused(tiny, tmp_path):
 def test_train_needs_the_learning_agent(tmp_path):
     with pytest.raises(ConfigError, match="agent"):
         run(comanip.compose(["agent=ann", "intent=none"]), tmp_path)
+
+
+# ------------------------------------------------------------------ honest budgets
+def test_a_budget_that_allows_no_update_is_refused_before_any_work():
+    from comanip.stages.train import check_budget
+
+    cfg = comanip.compose(["agent=ddqn", "agent.episodes=8", "agent.envs=4"])
+    with pytest.raises(ConfigError, match=r"^agent.warmup_frames: 8 episodes give at most"):
+        check_budget(cfg)
+    with pytest.raises(ConfigError, match=r"^agent.updates_per_batch: is 0"):
+        check_budget(comanip.compose(["agent=ddqn", "agent.updates_per_batch=0"]))
+    check_budget(comanip.compose(["agent=ddqn", "agent.episodes=8", "agent.envs=4",
+                                  "agent.warmup_frames=16", "agent.batch_size=16"]))  # fmt: skip
+
+
+def test_an_agent_used_at_another_id_or_person_is_said_with_both(caplog):
+    from omegaconf import OmegaConf
+
+    from comanip.agents.policies import warn_if_elsewhere
+
+    trained = comanip.compose(["agent=ddqn", "id=6"])
+    manifest = {"config_yaml": OmegaConf.to_yaml(trained)}
+    warn_if_elsewhere(manifest, comanip.compose(["agent=ddqn", "id=6"]), "a.pt")
+    assert not caplog.records
+    warn_if_elsewhere(manifest, comanip.compose(["agent=ddqn", "id=4", "human=parametric"]),
+                      "a.pt")  # fmt: skip
+    (record,) = caplog.records
+    assert record.levelname == "WARNING"
+    assert "trained at id=6, human=cvae; used here at id=4, human=parametric" in record.message

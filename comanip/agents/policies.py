@@ -15,6 +15,7 @@ agent's decisions); they are frozen and read no agent weights.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,6 +30,8 @@ from torchrl.modules import MLP, QValueActor
 from comanip.artifacts.checkpoints import CheckpointError, check_matches, load_checkpoint, resolved
 from comanip.config import CONDITIONS, NOT_IN_KEY, _check, _positive, component, schema
 from comanip.sim.observation import obs_size
+
+log = logging.getLogger(__name__)
 
 
 class ConstantPolicy(TensorDictModuleBase):
@@ -121,10 +124,33 @@ def policy_manifest(cfg: DictConfig) -> dict:
     }  # fmt: skip
 
 
+def trained_for(manifest: dict) -> dict[str, object]:
+    """The ID and person a checkpoint's agent was trained with (empty if it does not say)."""
+    text = manifest.get("config_yaml")
+    if not text:
+        return {}
+    trained = OmegaConf.create(text)
+    return {"id": trained.get("id"), "human": OmegaConf.select(trained, "human.kind")}
+
+
+def warn_if_elsewhere(manifest: dict, cfg: DictConfig, path: str | Path) -> None:
+    """An agent used at another ID or with another person than it was trained for: allowed
+    (transfer is a question worth asking), but said, with both values."""
+    was = trained_for(manifest)
+    now = {"id": int(cfg.id), "human": str(cfg.human.kind)}
+    moved = [f"{k}={was[k]} -> {k}={now[k]}" for k in ("id", "human")
+             if was.get(k) is not None and str(was[k]) != str(now[k])]  # fmt: skip
+    if moved:
+        log.warning("agent.checkpoint %s was trained at %s; used here at %s (%s)", path,
+                    ", ".join(f"{k}={was[k]}" for k in ("id", "human")),
+                    ", ".join(f"{k}={now[k]}" for k in ("id", "human")), "; ".join(moved))
+
+
 def load_ddqn_policy(path: str | Path, cfg: DictConfig) -> TensorDictSequential:
     """A trained agent's greedy policy from a training checkpoint (or its policy part)."""
     state, manifest = load_checkpoint(path, "agent")
     check_matches("agent", manifest, policy_manifest(cfg)["config"])
+    warn_if_elsewhere(manifest, cfg, path)
     policy = make_ddqn_policy(cfg)
     weights = {k[len("policy/") :]: v for k, v in state.items() if k.startswith("policy/")}
     try:

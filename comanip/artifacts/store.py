@@ -34,10 +34,10 @@ from pathlib import Path
 import numpy as np
 import torch
 from tensordict import TensorDict
-from tqdm.auto import tqdm
 
 from comanip.config import ALL_CONDITIONS, FITTS_IDS, PlantConfig
 from comanip.errors import UserError
+from comanip.progress import Progress
 from comanip.utils import excerpt, sweep_stale_temporaries
 
 FORMAT = "comanip-trials/1"
@@ -514,7 +514,7 @@ def import_csv(folder: str | Path, progress: bool = True,
     entries = read_manifest(folder, errors, allow_outside)
     errors.raise_if_any()
     trials, arrays = [], []
-    for e in tqdm(
+    for e in Progress(
         entries,
         desc="import",
         disable=None if progress and len(entries) >= 50 else True,

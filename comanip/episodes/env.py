@@ -25,6 +25,7 @@ rewarded); TorchRL resets them through ``"_reset"``.
 from __future__ import annotations
 
 import math
+import secrets
 
 import torch
 from omegaconf import DictConfig
@@ -52,14 +53,18 @@ class CoManipEnv(EnvBase):
     def __init__(
         self,
         cfg: DictConfig,
-        batch_size: int = 1,
+        batch_size: int | None = None,
         *,
         record: bool | None = None,
         seed: int | None = None,
     ):
-        super().__init__(batch_size=torch.Size([batch_size]), device="cpu")
+        # batch_size None: one env with batch_size [] (TorchRL's single-env convention); the
+        # simulation inside is the same, at N = 1
+        self.unbatched = batch_size is None
+        super().__init__(batch_size=torch.Size([] if self.unbatched else [batch_size]),
+                         device="cpu")  # fmt: skip
         self.cfg = cfg
-        self.n = batch_size
+        self.n = 1 if self.unbatched else int(batch_size)
         self.dt = float(cfg.plant.dt)
         self.plant = make_plant(cfg)
         self.task = Task(cfg.task.D, cfg.task.hold_time, cfg.task.time_limit, self.dt)
@@ -81,12 +86,23 @@ class CoManipEnv(EnvBase):
         self.default_id = float(cfg.id)
         self.default_G_fixed = float("nan")  # adaptive unless a reset input pins G_H
         self.rng = torch.Generator()
-        self._set_seed(int(cfg.seed if seed is None else seed))
+        # seed None: fresh entropy, so copies (SerialEnv, ParallelEnv) differ; env.set_seed(s)
+        # or seed=s reproduces (the commands pass cfg.seed)
+        self.seed = int(secrets.randbits(63) if seed is None else seed)
+        self._set_seed(self.seed)
         self._make_specs()
         self._allocate()
 
     # ------------------------------------------------------------------ specs and state
     def _make_specs(self) -> None:
+        self._batched_specs()
+        if self.unbatched:  # the same specs without the leading dimension of 1
+            self.observation_spec = self.observation_spec.squeeze(0)
+            self.action_spec = self.action_spec.squeeze(0)
+            self.reward_spec = self.reward_spec.squeeze(0)
+            self.done_spec = self.done_spec.squeeze(0)
+
+    def _batched_specs(self) -> None:
         n = self.n
         shape = (n,)
         self.observation_spec = Composite(
@@ -241,9 +257,7 @@ class CoManipEnv(EnvBase):
         sim["jerk_scaled"] += Js * counted
         sim["chunks"] += counted.long()
         cost = (self.reward.combine(Ps, Js) + self.reward.time_cost) * counted
-        out = self._output(-cost, mask_done=sim["done"])
-        out["P"], out["J"] = P, J
-        return out
+        return self._output(-cost, mask_done=sim["done"], P=P, J=J)
 
     def _tick(self, active: torch.Tensor) -> None:
         sim = self.sim
@@ -281,21 +295,23 @@ class CoManipEnv(EnvBase):
             v_ref = v_ref.clamp(-self.v_saturation, self.v_saturation)
         return self.plant.step_robot(self.plant_state, v_ref)
 
-    def _output(self, reward: torch.Tensor, mask_done: torch.Tensor) -> TensorDict:
+    def _output(self, reward: torch.Tensor, mask_done: torch.Tensor,
+                P: torch.Tensor | None = None,
+                J: torch.Tensor | None = None) -> TensorDict:  # fmt: skip
         sim = self.sim
         obs = self.chunk[:, -self.obs_ticks :, :].reshape(self.n, -1).clone()
         success = sim["success"].clone()
         chunks = sim["chunks"].clamp_min(1).float()
         Ps, Js = sim["effort_scaled"] / chunks, sim["jerk_scaled"] / chunks
         truncated = mask_done & ~success
-        return TensorDict(
+        out = TensorDict(
             {
                 "obs": obs,
                 "G_H": sim["G_H"].clone(),
                 "K_HII": sim["K_HII"].clone(),
                 "d2t": self.task.d2t(sim["x"]),
-                "P": torch.zeros(self.n),
-                "J": torch.zeros(self.n),
+                "P": torch.zeros(self.n) if P is None else P,
+                "J": torch.zeros(self.n) if J is None else J,
                 "tick": sim["tick"].clone(),
                 "success": success,
                 "episode_effort_scaled": Ps,
@@ -309,8 +325,9 @@ class CoManipEnv(EnvBase):
                 "terminated": (mask_done & success)[:, None],
                 "truncated": truncated[:, None],
             },
-            batch_size=self.batch_size,
+            batch_size=[self.n],
         )
+        return out.squeeze(0) if self.unbatched else out
 
     # ------------------------------------------------------------------ analysis helpers
     def episode_info(self) -> dict[str, torch.Tensor]:
@@ -337,5 +354,8 @@ class CoManipEnv(EnvBase):
         return {k: v[:, : self.max_ticks] for k, v in self.traces.items()}
 
 
-def make_env(cfg: DictConfig, batch_size: int = 1, **kwargs) -> CoManipEnv:
-    return CoManipEnv(cfg, batch_size=batch_size, **kwargs)
+def make_env(cfg: DictConfig, batch_size: int | None = None, *, record: bool | None = None,
+             seed: int | None = None) -> CoManipEnv:  # fmt: skip
+    """The env for a composed, resolved config: ``batch_size`` episodes at once (None: a single
+    env with ``batch_size=[]``); ``seed`` its generator (None: fresh entropy)."""
+    return CoManipEnv(cfg, batch_size=batch_size, record=record, seed=seed)

@@ -18,11 +18,11 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 from tensordict import TensorDict
-from tqdm.auto import tqdm
 
 from comanip.agents.policies import controller_name, make_policy, reset_inputs
 from comanip.artifacts.scalers import make_reward
 from comanip.episodes.env import TRACE_KEYS, make_env
+from comanip.progress import Progress
 from comanip.sim.metrics import METRICS, SCALED, episode_metrics, gain_shape, summarize
 from comanip.sim.reward import chunk_measures
 from comanip.utils import atomic_write, write_json
@@ -94,7 +94,7 @@ def run_episodes(
     policy = policy if policy is not None else make_policy(cfg)
     parts = []
     starts = range(0, episodes, batch)
-    bar = tqdm(total=episodes, desc=desc, disable=None if progress else True, leave=False)
+    bar = Progress(total=episodes, desc=desc, unit="episodes", disable=None if progress else True)
     for k, start in enumerate(starts):
         n = min(batch, episodes - start)
         env = make_env(cfg, batch_size=n, record=True, seed=seed + 7919 * k)

@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
-from tqdm.auto import tqdm
 
 from comanip.agents.policies import AnnAgentConfig, DDQNAgentConfig, FixedAgentConfig
 from comanip.config import CONTROLLERS, FaultsConfig, derive
@@ -27,6 +26,7 @@ from comanip.episodes.analysis import normalized_profile
 from comanip.episodes.rollout import csv_text, measure, run_episodes
 from comanip.humans.cvae import CVAEHumanConfig
 from comanip.humans.parametric import ParametricHumanConfig
+from comanip.progress import Progress
 from comanip.reporting.comparison import draw
 from comanip.sim.metrics import METRICS, SCALED
 from comanip.sim.task import zone_width
@@ -145,7 +145,7 @@ def run_grid(cfg: DictConfig, run_dir: Path, say=print) -> dict:
     seed = int(cfg.seed) + int(cfg.eval.seed_offset)
     episodes, profiles = [], {}
     cells = grid(cfg)
-    for c, human, fid, level, s in tqdm(cells, desc="cells", disable=None):
+    for c, human, fid, level, s in Progress(cells, desc="cells", disable=None):
         cell = cell_config(cfg, arts, c, human, fid, level, s if s is not None else 0)
         policy = None
         if c == "ddqn":

@@ -1,11 +1,12 @@
 """Gather a sweep into one table and figure: ``python -m comanip.report sweep_dir=DIR``.
 
-Every run below DIR (a folder with ``.hydra/overrides.yaml``) contributes one row: its
+Every run below DIR (a folder with ``.hydra/overrides.yaml``) contributes a row: its
 overrides (``seed``, ``id``, ``reward.w``, ...) and what it measured: a training run's final
 evaluation (``train_metrics.json``: the agent's and ANN-only's held-out cost, their paired
 difference, episodes, wall time) or an evaluation's rows (``metrics.json``). Writes
-``sweep.csv``, ``sweep.md`` and ``fig_sweep.png`` (cost against ``reward.w`` per ID when the
-sweep varies w, else per run) into the run dir.
+``sweep.csv`` (every column), ``sweep.md`` (the swept keys and the primary metrics;
+``report_all=true``: every column) and ``fig_sweep.png`` (cost against ``reward.w`` per ID when
+a train sweep varies w, else one bar per row labelled by its swept values) into the run dir.
 """
 
 from __future__ import annotations
@@ -13,16 +14,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 import yaml
 from omegaconf import DictConfig
 
 from comanip.config import ConfigError
 from comanip.episodes.rollout import csv_text
+from comanip.reporting.figures import plt, save
 from comanip.utils import atomic_write
 
 
@@ -35,7 +33,7 @@ def gather(sweep_dir: Path) -> list[dict]:
     rows = []
     for over in sorted(sweep_dir.rglob(".hydra/overrides.yaml")):
         run = over.parent.parent
-        base = {"run": str(run.relative_to(sweep_dir)), **_overrides(run)}
+        base = {"run": str(run.relative_to(sweep_dir)), "overrides": _overrides(run)}
         train = run / "train_metrics.json"
         metrics = run / "metrics.json"
         if train.exists():
@@ -55,31 +53,87 @@ def gather(sweep_dir: Path) -> list[dict]:
     return rows
 
 
+# the columns a sweep's table keeps (report_all=true keeps every one)
+PRIMARY = {
+    "train": ("episodes", "cost_ddqn", "cost_ann", "cost_diff", "cost_diff_ci95", "wall_time_s"),
+    "evaluate": ("controller", "human", "id", "success_rate", "cost", "effort", "jerk",
+                 "movement_time"),
+}  # fmt: skip
+LABELS = {
+    "cost": "cost w P + (1 - w) J (scaled)", "cost_ddqn": "held-out cost (scaled)",
+    "success_rate": "success rate", "effort": "effort (J)", "jerk": "jerk (m²/s⁵)",
+    "movement_time": "movement time (s)",
+}  # fmt: skip
+
+
+def swept(rows: list[dict]) -> list[str]:
+    """The override keys whose value differs between the sweep's runs (seed included)."""
+    keys = sorted({k for r in rows for k in r["overrides"]})
+    return [k for k in keys if len({r["overrides"].get(k) for r in rows}) > 1]
+
+
+def columns(rows: list[dict], everything: bool) -> list[str]:
+    if everything:
+        return sorted({k for r in rows for k in r if k != "overrides"},
+                      key=lambda k: (k != "run", k))  # fmt: skip
+    kinds = [k for k in PRIMARY if any(r["kind"] == k for r in rows)]
+    keep = [m for k in kinds for m in PRIMARY[k]]
+    return [*swept(rows), *dict.fromkeys(m for m in keep if m not in swept(rows))]
+
+
+def label(row: dict, keys: list[str]) -> str:
+    """What a run is: its swept values (``reward.w=0.5, seed=1``), plus the row's controller
+    and ID when one evaluation holds several."""
+    parts = [f"{k}={row['overrides'][k]}" for k in keys if k in row["overrides"]]
+    if row["kind"] == "evaluate":  # a grid's rows: which cell (unless the overrides say)
+        said = {str(v) for v in row["overrides"].values()}
+        parts += [f"{k}={row[k]}" for k in ("controller", "id")
+                  if k not in row["overrides"] and str(row[k]) not in said]  # fmt: skip
+    return ", ".join(parts) or row["run"]
+
+
 def figure(rows: list[dict], path: Path) -> Path:
+    """Cost against reward.w per ID when a train sweep varies w; else one bar per run (and per
+    evaluated controller), labelled by what varies, with its interval."""
+    keys = swept(rows)
     train = [r for r in rows if r["kind"] == "train"]
-    fig, ax = plt.subplots(figsize=(6.5, 4))
-    if train and len({r.get("reward.w", r.get("w")) for r in train}) > 1:
-        for fid in sorted({r.get("id", "?") for r in train}):
-            sel = [r for r in train if r.get("id", "?") == fid]
-            ws = sorted({float(r.get("reward.w", r["w"])) for r in sel})
-            for key, style in (("cost_ddqn", "o-"), ("cost_ann", "s--")):
-                means = [np.mean([r[key] for r in sel if float(r.get("reward.w", r["w"])) == w])
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    if train and "reward.w" in keys:
+        for fid in sorted({str(r["overrides"].get("id", "")) for r in train}):
+            sel = [r for r in train if str(r["overrides"].get("id", "")) == fid]
+            ws = sorted({float(r["overrides"]["reward.w"]) for r in sel})
+            for key, style, who in (("cost_ddqn", "o-", "ANN+DDQN"), ("cost_ann", "s--", "ANN")):
+                means = [np.mean([r[key] for r in sel if float(r["overrides"]["reward.w"]) == w])
                          for w in ws]  # fmt: skip
-                ax.plot(ws, means, style, label=f"ID {fid} {key[5:]}")
+                ax.plot(ws, means, style, label=f"{who}" + (f", ID {fid}" if fid else ""))
         ax.set_xlabel("reward.w")
+        ax.set_ylabel(LABELS["cost_ddqn"])
+        ax.legend(fontsize=8)
     else:
-        names = [r["run"] for r in rows]
-        values = [r.get("cost_ddqn", r.get("cost", np.nan)) for r in rows]
-        ax.bar(range(len(rows)), values, color="0.4")
-        ax.set_xticks(range(len(rows)), names, rotation=60, ha="right", fontsize=6)
-    ax.set_ylabel("held-out cost (scaled)")
+        metric = "cost_ddqn" if train else "cost"
+        names = [label(r, keys) for r in rows]
+        values = [r.get(metric, np.nan) for r in rows]
+        errors = [r.get(f"{metric}_ci95", 0.0) or 0.0 for r in rows]
+        ax.barh(range(len(rows)), values, xerr=errors, color="0.45", capsize=3)
+        ax.set_yticks(range(len(rows)), names, fontsize=8)
+        ax.invert_yaxis()
+        ax.set_xlabel(LABELS[metric] + ", 95 % interval")
+        ax.set_ylabel(", ".join(keys) if keys else "run")
+    ax.set_title(f"{len(rows)} rows of the sweep")
     ax.grid(alpha=0.3)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    fig.set_size_inches(7.5, max(3.0, 1.2 + 0.32 * len(rows)))
+    return save(fig, path, dpi=100)
+
+
+def markdown(rows: list[dict], cols: list[str]) -> str:
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in rows:
+        lines.append("| " + " | ".join(_cell(_get(r, c)) for c in cols) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _get(row: dict, key: str):
+    return row["overrides"].get(key, row.get(key)) if key in row["overrides"] else row.get(key)
 
 
 def run(cfg: DictConfig, run_dir: Path) -> list[dict]:
@@ -93,14 +147,14 @@ def run(cfg: DictConfig, run_dir: Path) -> list[dict]:
         raise ConfigError("sweep_dir", f"no finished runs (train_metrics.json or metrics.json) "
                           f"under {sweep}")  # fmt: skip
     run_dir = Path(run_dir)
-    columns = sorted({k for r in rows for k in r}, key=lambda k: (k != "run", k))
-    atomic_write(run_dir / "sweep.csv", lambda p: p.write_text(csv_text(rows, columns)))
-    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-    for r in rows:
-        lines.append("| " + " | ".join(_cell(r.get(c)) for c in columns) + " |")
-    atomic_write(run_dir / "sweep.md", lambda p: p.write_text("\n".join(lines) + "\n"))
+    everything = columns(rows, True)
+    flat = [{**{k: _get(r, k) for k in everything}, **r["overrides"]} for r in rows]
+    atomic_write(run_dir / "sweep.csv", lambda p: p.write_text(csv_text(flat, everything)))
+    cols = columns(rows, bool(cfg.report_all))
+    table = markdown(rows, cols)
+    atomic_write(run_dir / "sweep.md", lambda p: p.write_text(table))
     figure(rows, run_dir / "fig_sweep.png")
-    print("\n".join(lines))
+    print(table, end="")
     return rows
 
 

@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
-from tqdm.auto import tqdm
 
 from comanip.agents.policies import FixedAgentConfig
 from comanip.artifacts.checkpoints import load_checkpoint, save_checkpoint
@@ -38,6 +37,7 @@ from comanip.humans.cvae import (
     step,
 )
 from comanip.intent.estimator import NoIntentConfig
+from comanip.progress import Progress
 from comanip.reporting.human import fig_fidelity_metrics, fig_fidelity_profiles
 from comanip.sim.task import zone_width
 from comanip.utils import EarlyStopping, seed_everything, write_json
@@ -160,7 +160,7 @@ def teacher_forcing(h: DictConfig, model, seqs: dict, ids: dict, train_idx: list
     gen = torch.Generator().manual_seed(int(h.fit_seed))
     window, klw = int(h.window), float(h.kl_weight)
     stopper, history = EarlyStopping(int(h.patience)), []
-    bar = tqdm(range(int(h.epochs)), desc="fit human", disable=None if progress else True,
+    bar = Progress(range(int(h.epochs)), desc="fit human", disable=None if progress else True,
                leave=False)  # fmt: skip
     # batches of trials of similar length (little padding), in a new random order each epoch
     by_length = sorted(train_idx, key=lambda i: len(seqs[i]))
@@ -279,7 +279,8 @@ def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True)
     by_length = sorted(train_idx, key=lambda i: len(seqs[i]))
     size = int(h.rollout_batch)
     batches = [by_length[k : k + size] for k in range(0, len(by_length), size)]
-    for epoch in tqdm(range(int(h.rollout_epochs)), desc="closed loop", disable=quiet, leave=False):
+    epochs = Progress(range(int(h.rollout_epochs)), desc="closed loop", disable=quiet)
+    for epoch in epochs:
         model.train()
         total = 0.0
         for b in torch.randperm(len(batches), generator=gen).tolist():
@@ -362,7 +363,7 @@ def fidelity_report(cfg: DictConfig, checkpoint: Path, store: TrialStore, out_di
     out_dir.mkdir(parents=True, exist_ok=True)
     cells = data_cells(cfg, store)
     sims, profiles = {}, {}
-    for gain, fid in tqdm(sorted(cells), desc="fidelity", disable=None if progress else True,
+    for gain, fid in Progress(sorted(cells), desc="fidelity", disable=None if progress else True,
                           leave=False):  # fmt: skip
         eps, per = simulate(cfg, checkpoint, gain, fid, episodes, int(cfg.seed))
         sims[(gain, fid)] = per

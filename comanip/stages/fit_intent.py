@@ -22,7 +22,6 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 from torch import nn
-from tqdm.auto import tqdm
 
 from comanip.artifacts.checkpoints import save_checkpoint
 from comanip.artifacts.store import DataError, TrialStore
@@ -36,6 +35,7 @@ from comanip.intent.estimator import (
     phase_labels,
     windows,
 )
+from comanip.progress import Progress
 from comanip.reporting.intent import fig_confusion, fig_trial
 from comanip.utils import EarlyStopping, seed_everything, write_json
 
@@ -92,7 +92,7 @@ def train(
     ce = nn.CrossEntropyLoss()
     gen = torch.Generator().manual_seed(int(ic.fit_seed))
     stopper, history = EarlyStopping(int(ic.patience)), []
-    bar = tqdm(
+    bar = Progress(
         range(int(ic.epochs)), desc="fit intent", disable=None if progress else True, leave=False
     )
     for epoch in bar:

@@ -24,6 +24,7 @@ Writes into the run dir: ``checkpoints/`` (periodic ``last.pt`` and ``final.pt``
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -36,7 +37,6 @@ from torchrl.collectors import Collector
 from torchrl.data import Categorical, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.modules import EGreedyModule
 from torchrl.objectives import DQNLoss, HardUpdate
-from tqdm.auto import tqdm
 
 from comanip.agents.policies import AnnAgentConfig, fit_obs_norm, make_ddqn_policy, policy_manifest
 from comanip.artifacts.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
@@ -44,6 +44,7 @@ from comanip.config import ConfigError, derive, validate
 from comanip.episodes.env import make_env
 from comanip.episodes.rollout import measure, run_episodes
 from comanip.loggers import close_logger, log_row, make_logger
+from comanip.progress import Progress
 from comanip.sim.metrics import mean_ci
 from comanip.utils import seed_everything, write_json
 
@@ -186,6 +187,23 @@ def final_comparison(cfg: DictConfig, policy) -> dict:
 
 
 # --------------------------------------------------------------------------- the loop
+def check_budget(cfg: DictConfig) -> None:
+    """Refuse settings under which not one gradient step can happen."""
+    a = cfg.agent
+    if int(a.updates_per_batch) == 0:
+        raise ConfigError("agent.updates_per_batch", "is 0: training would make no gradient "
+                          "update; give it >= 1")  # fmt: skip
+    ticks = float(cfg.task.time_limit) / float(cfg.plant.dt)
+    limit = math.ceil(ticks / int(cfg.env.decision_ticks))
+    most = (int(a.episodes) + int(a.envs)) * limit  # transitions, if every episode ran out of time
+    need = max(int(a.warmup_frames), int(a.batch_size))
+    if most < need:
+        raise ConfigError("agent.warmup_frames", f"{int(a.episodes)} episodes give at most {most} "
+                          f"transitions, fewer than the {need} the first update waits for "
+                          "(agent.warmup_frames, agent.batch_size): lower them or raise "
+                          "agent.episodes")  # fmt: skip
+
+
 def require_learning_agent(cfg: DictConfig) -> None:
     if cfg.agent.kind != "ddqn":
         raise ConfigError("agent", f"train needs agent=ddqn (the only learning agent), got "
@@ -196,9 +214,13 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     """Train on a prepared config (its person, estimator and scalers explicit paths)."""
     validate(cfg)
     require_learning_agent(cfg)
+    check_budget(cfg)
     seed_everything(int(cfg.seed))
     run_dir = Path(run_dir)
     a, t = cfg.agent, cfg.train
+    log.info("person: %s; training until %d episodes have finished (the collector batch that "
+             "reaches it is completed: up to one batch of at least agent.envs=%d more)",
+             cfg.human.kind, int(a.episodes), int(a.envs))  # fmt: skip
 
     env = make_env(cfg, batch_size=int(a.envs), seed=int(cfg.seed))  # resolves prerequisites
     policy, explore, loss, target, optim = make_parts(cfg, env)
@@ -213,7 +235,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
         env.rng.manual_seed(int(cfg.seed))
     logger = make_logger(cfg, run_dir, exp_name=f"train_ddqn_id{cfg.id}_seed{cfg.seed}")
     ckpt_dir = run_dir / "checkpoints"
-    bar = tqdm(total=int(a.episodes), initial=counters.episodes, unit="ep", desc="train ddqn",
+    bar = Progress(total=int(a.episodes), initial=counters.episodes, unit="ep", desc="train ddqn",
                disable=None if t.progress else True)  # fmt: skip
     start, env_time, update_time = time.perf_counter(), 0.0, 0.0
     tick = time.perf_counter()
@@ -332,9 +354,17 @@ def report(cfg, run_dir: Path, counters, final: Path, comparison: dict, w: float
         "updates_per_second": counters.updates / max(update_time, 1e-9),
         "checkpoint": str(final), "w": w, "final_eval": comparison,
     }  # fmt: skip
+    result["episodes_budget"] = int(cfg.agent.episodes)
     write_json(run_dir / "train_metrics.json", result)
     d, n = comparison["ddqn"], comparison["ann"]
     diff = comparison["cost_difference_ddqn_minus_ann"]
+    over = counters.episodes - int(cfg.agent.episodes)
+    if over > 0:
+        print(f"trained {counters.episodes} episodes for a budget of {int(cfg.agent.episodes)}: "
+              f"the last collector batch finished its {over} extra")  # fmt: skip
+    if counters.updates == 0:
+        log.warning("no gradient update happened (the buffer never reached agent.warmup_frames"
+                    "=%d): the agent is its initial network", int(cfg.agent.warmup_frames))
     print(
         f"trained {counters.episodes} episodes in {wall:.0f} s ({counters.updates} updates); "
         f"held-out cost: ddqn {d['cost']:.4f} ± {d['cost_ci95']:.4f}, ann {n['cost']:.4f} ± "

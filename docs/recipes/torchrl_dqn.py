@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 
 import torch
+from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import ObservationNorm, TransformedEnv
@@ -49,9 +50,9 @@ def main(argv: list[str] | None = None) -> dict:
 
     env = make_env(args.overrides)
     policy = make_policy(env)
-    explore = torch.nn.Sequential(policy, EGreedyModule(env.action_spec, eps_init=1.0,
-                                                        eps_end=0.05,
-                                                        annealing_num_steps=args.frames // 2))
+    greedy = EGreedyModule(env.action_spec, eps_init=1.0, eps_end=0.05,
+                           annealing_num_steps=args.frames // 2)
+    explore = TensorDictSequential(policy, greedy)
     collector = Collector(env, explore, frames_per_batch=args.batch, total_frames=args.frames)
     buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(50_000), batch_size=256)
     loss = DQNLoss(policy, action_space=env.action_spec, double_dqn=True, delay_value=True)
@@ -59,8 +60,9 @@ def main(argv: list[str] | None = None) -> dict:
     target = HardUpdate(loss, value_network_update_interval=50)
     optim = torch.optim.Adam(loss.parameters(), lr=1e-3)
 
-    returns = []
+    returns, decisions = [], 0
     for data in collector:
+        decisions += data.numel()
         buffer.extend(data.reshape(-1))
         explore[1].step(data.numel())
         for _ in range(16):
@@ -73,10 +75,9 @@ def main(argv: list[str] | None = None) -> dict:
         done = data["next", "done"].squeeze(-1)
         if done.any():
             returns.append(float(data["next", "episode_return"][done].mean()))
-            print(f"{collector._frames if hasattr(collector, '_frames') else len(buffer)} "
-                  f"decisions, mean return of finished episodes {returns[-1]:.3f}")
+            print(f"{decisions} decisions, mean return of finished episodes {returns[-1]:.3f}")
     collector.shutdown()
-    return {"returns": returns, "decisions": len(buffer)}
+    return {"returns": returns, "decisions": decisions}
 
 
 if __name__ == "__main__":
