@@ -35,10 +35,7 @@ def _wait_for_training(run: Path, proc: subprocess.Popen, timeout: float = 180) 
     time.sleep(0.5)
 
 
-# SIGTERM (a scheduler's pre-emption) by default; SIGINT's path is the same handler, and the
-# Ctrl-C of any command is tried by default below
-@pytest.mark.parametrize(("sig", "code"), [pytest.param(signal.SIGINT, 130, marks=pytest.mark.slow),
-                                           (signal.SIGTERM, 143)])
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_training_interrupted_saves_its_state_in_one_line(tmp_path, sig, code):
     run = tmp_path / "run"
     proc = _start(run)

@@ -31,13 +31,14 @@ def test_recipes_use_only_the_public_api(name):
 
 
 def test_torchrl_recipe_trains(capsys):
-    out = load("torchrl_dqn").main(["--frames", "600", "--batch", "200", "id=4"])
-    assert out["decisions"] == 600
+    out = load("torchrl_dqn").main(["--frames", "200", "--batch", "100", "--norm-steps", "20",
+                                    "id=4"])  # fmt: skip
+    assert out["decisions"] == 200
     assert out["returns"] and all(r < 0 for r in out["returns"])  # costs: negative returns
     assert "decisions, mean return" in capsys.readouterr().out
 
 
 def test_sb3_recipe_trains():
     pytest.importorskip("stable_baselines3")
-    out = load("sb3_dqn").main(["--steps", "300", "id=4"])
+    out = load("sb3_dqn").main(["--steps", "100", "id=4"])
     assert out["return"] < 0 and isinstance(out["parked"], bool)

@@ -26,11 +26,11 @@ from torchrl.objectives import DQNLoss, HardUpdate
 import comanip
 
 
-def make_env(overrides: list[str]) -> TransformedEnv:
+def make_env(overrides: list[str], norm_steps: int = 200) -> TransformedEnv:
     cfg = comanip.prepare(comanip.compose(["agent=ann", *overrides]))  # builds what is missing
     env = TransformedEnv(comanip.make_env(cfg, seed=cfg.seed),
                          ObservationNorm(in_keys=["obs"], standard_normal=True))
-    env.transform.init_stats(num_iter=200, reduce_dim=0, cat_dim=0)
+    env.transform.init_stats(num_iter=norm_steps, reduce_dim=0, cat_dim=0)
     return env
 
 
@@ -44,11 +44,13 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=30_000, help="agent decisions in all")
     parser.add_argument("--batch", type=int, default=500, help="decisions per collector batch")
+    parser.add_argument("--norm-steps", type=int, default=200,
+                        help="random decisions that fit the observation normalizer")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. id=4 human=cvae")
     args = parser.parse_args(argv)
     torch.manual_seed(0)
 
-    env = make_env(args.overrides)
+    env = make_env(args.overrides, args.norm_steps)
     policy = make_policy(env)
     greedy = EGreedyModule(env.action_spec, eps_init=1.0, eps_end=0.05,
                            annealing_num_steps=args.frames // 2)
