@@ -534,6 +534,8 @@ def check_overrides(args: list[str]) -> None:
             continue
         key, value = arg.split("=", 1)
         top = key.split(".")[0].split("@")[0]
+        if top.split("/")[0] == "hydra":  # hydra.run.dir=..., hydra/launcher=joblib: Hydra's
+            continue
         if top not in known:
             close = get_close_matches(top, sorted(known), n=1)
             hint = f"; did you mean {close[0]}?" if close else ""

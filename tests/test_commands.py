@@ -286,6 +286,10 @@ def test_unique_dir_claims_the_next_free_name(tmp_path, monkeypatch):
                   "fixed_max, fixed_min, fixed_nom"),
 ])  # fmt: skip
 def test_a_misspelt_override_is_one_line_before_the_heavy_imports(override, line):
+    from comanip.config import check_overrides
+
+    check_overrides(["hydra/launcher=joblib", "hydra.run.dir=x", "-m", "agent=ann,ddqn",
+                     "+extra=1", "agent=choice(ann,ddqn)", "experiment=smoke", "plant.K=2"])
     """No hint to append a key with ``+``; torch is not even imported yet."""
     probe = ("import runpy, sys\n"
              f"sys.argv = ['comanip.train', {override!r}]\n"
