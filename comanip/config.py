@@ -33,20 +33,20 @@ class ConfigError(UserError):
         super().__init__(f"{key}: {message}")
 
 
-def _check(ok: bool, key: str, message: str) -> None:
+def require(ok: bool, key: str, message: str) -> None:
     if not ok:
         raise ConfigError(key, message)
 
 
-def _positive(obj: Any, *names: str) -> None:
+def require_positive(obj: Any, *names: str) -> None:
     for name in names:
         value = getattr(obj, name)
-        _check(value > 0, name, f"must be > 0, got {value}")
+        require(value > 0, name, f"must be > 0, got {value}")
 
 
-def _range(obj: Any, name: str) -> None:
+def require_range(obj: Any, name: str) -> None:
     lo, hi = getattr(obj, name)
-    _check(lo <= hi, name, f"range [lo, hi] needs lo <= hi, got [{lo}, {hi}]")
+    require(lo <= hi, name, f"range [lo, hi] needs lo <= hi, got [{lo}, {hi}]")
 
 
 # --------------------------------------------------------------------------- plant
@@ -69,11 +69,12 @@ class PlantConfig:
     coulomb_eps: float = 0.005  # m/s, smooths sign(v) so F_r stays continuous at rest
 
     def validate(self) -> None:
-        _positive(self, "dt", "K", "tau", "G_min", "G_nom", "G_max", "wn", "zeta", "cart_mass")
-        _check(self.delay >= 0, "delay", f"must be >= 0, got {self.delay}")
-        _check(self.viscous_friction >= 0, "viscous_friction", "must be >= 0")
-        _check(self.coulomb_friction >= 0, "coulomb_friction", "must be >= 0")
-        _check(
+        require_positive(self, "dt", "K", "tau", "G_min", "G_nom", "G_max", "wn", "zeta",
+                         "cart_mass")
+        require(self.delay >= 0, "delay", f"must be >= 0, got {self.delay}")
+        require(self.viscous_friction >= 0, "viscous_friction", "must be >= 0")
+        require(self.coulomb_friction >= 0, "coulomb_friction", "must be >= 0")
+        require(
             self.G_min < self.G_nom < self.G_max,
             "G_min",
             f"needs G_min < G_nom < G_max, got {self.G_min}, {self.G_nom}, {self.G_max}",
@@ -90,8 +91,8 @@ class TaskConfig:
     time_limit: float = 15.0  # s, then the episode is truncated
 
     def validate(self) -> None:
-        _positive(self, "D", "hold_time", "time_limit")
-        _check(self.hold_time < self.time_limit, "hold_time", "must be shorter than time_limit")
+        require_positive(self, "D", "hold_time", "time_limit")
+        require(self.hold_time < self.time_limit, "hold_time", "must be shorter than time_limit")
 
 
 # --------------------------------------------------------------------------- panel
@@ -121,10 +122,10 @@ class PanelConfig:
     noise_cutoff: float = 6.0  # Hz, motor noise bandwidth
 
     def validate(self) -> None:
-        _check(self.n_subjects >= 1, "n_subjects", "must be >= 1")
-        _positive(self, "noise_cutoff")
+        require(self.n_subjects >= 1, "n_subjects", "must be >= 1")
+        require_positive(self, "noise_cutoff")
         for name in self.ranges():
-            _range(self, name)
+            require_range(self, name)
 
     @staticmethod
     def ranges() -> tuple[str, ...]:
@@ -145,9 +146,9 @@ class SplitConfig:
     holdout_subject: str = "0"  # split=subject: the label of the subject left out
 
     def validate(self) -> None:
-        _check(self.kind in ("trials", "subject"), "kind", "trials | subject")
-        _check(0 < self.train_fraction < 1, "train_fraction", "must be in (0, 1)")
-        _check(bool(self.holdout_subject), "holdout_subject", "a subject label")
+        require(self.kind in ("trials", "subject"), "kind", "trials | subject")
+        require(0 < self.train_fraction < 1, "train_fraction", "must be in (0, 1)")
+        require(bool(self.holdout_subject), "holdout_subject", "a subject label")
 
 
 # --------------------------------------------------------------------------- schedule
@@ -160,7 +161,7 @@ class ScheduleConfig:
     I_lim: float = 2.0
 
     def validate(self) -> None:
-        _positive(self, "alpha", "I_lim")
+        require_positive(self, "alpha", "I_lim")
 
 
 # --------------------------------------------------------------------------- env
@@ -174,15 +175,15 @@ class EnvConfig:
     jerk_cutoff: float = 10.0  # Hz, first-order low-pass on v before differencing for jerk
 
     def validate(self) -> None:
-        _check(self.decision_ticks >= 1, "decision_ticks", "must be >= 1")
-        _check(
+        require(self.decision_ticks >= 1, "decision_ticks", "must be >= 1")
+        require(
             1 <= self.obs_ticks <= self.decision_ticks,
             "obs_ticks",
             f"must be in [1, decision_ticks={self.decision_ticks}], got {self.obs_ticks}",
         )
-        _check(len(self.multipliers) >= 1, "multipliers", "needs at least one multiplier")
-        _check(1.0 in self.multipliers, "multipliers", "must contain 1.0 (the ANN-only action)")
-        _positive(self, "jerk_cutoff")
+        require(len(self.multipliers) >= 1, "multipliers", "needs at least one multiplier")
+        require(1.0 in self.multipliers, "multipliers", "must contain 1.0 (the ANN-only action)")
+        require_positive(self, "jerk_cutoff")
 
 
 @dataclass
@@ -194,10 +195,10 @@ class ParetoConfig:
     n_quantiles: int = 101  # of the jerk quantile transform
 
     def validate(self) -> None:
-        _check(0 < self.w_step <= 0.5, "w_step", "must be in (0, 0.5]")
+        require(0 < self.w_step <= 0.5, "w_step", "must be in (0, 0.5]")
         for g in self.group_by:
-            _check(g in ("subject", "id", "condition", "session"), "group_by", f"unknown '{g}'")
-        _check(self.n_quantiles >= 2, "n_quantiles", "must be >= 2")
+            require(g in ("subject", "id", "condition", "session"), "group_by", f"unknown '{g}'")
+        require(self.n_quantiles >= 2, "n_quantiles", "must be >= 2")
 
 
 @dataclass
@@ -208,7 +209,7 @@ class FidelityConfig:
     heldout_offset: int = 100  # held-out people: panel.seed + this
 
     def validate(self) -> None:
-        _check(self.episodes >= 2, "episodes", "must be >= 2")
+        require(self.episodes >= 2, "episodes", "must be >= 2")
 
 
 @dataclass
@@ -228,15 +229,15 @@ class RewardConfig:
 
     def validate(self) -> None:
         if isinstance(self.w, str):
-            _check(self.w == "auto", "w", f"a number in [0, 1] or 'auto', got '{self.w}'")
-            _check(self.scalers != "none", "w", "'auto' needs the Pareto analysis (scalers)")
+            require(self.w == "auto", "w", f"a number in [0, 1] or 'auto', got '{self.w}'")
+            require(self.scalers != "none", "w", "'auto' needs the Pareto analysis (scalers)")
         else:
-            _check(isinstance(self.w, int | float) and not isinstance(self.w, bool), "w",
+            require(isinstance(self.w, int | float) and not isinstance(self.w, bool), "w",
                    f"a number in [0, 1] or 'auto', got {self.w!r}")  # fmt: skip
-            _check(0.0 <= float(self.w) <= 1.0, "w", f"must be in [0, 1], got {self.w}")
-        _check(bool(self.scalers), "scalers", "auto, none or the path of a pareto.json")
-        _positive(self, "effort_scale", "jerk_scale")
-        _check(self.time_cost >= 0, "time_cost", f"must be >= 0, got {self.time_cost}")
+            require(0.0 <= float(self.w) <= 1.0, "w", f"must be in [0, 1], got {self.w}")
+        require(bool(self.scalers), "scalers", "auto, none or the path of a pareto.json")
+        require_positive(self, "effort_scale", "jerk_scale")
+        require(self.time_cost >= 0, "time_cost", f"must be >= 0, got {self.time_cost}")
 
 
 # --------------------------------------------------------------------------- train
@@ -253,10 +254,10 @@ class TrainConfig:
     progress: bool = True
 
     def validate(self) -> None:
-        _check(bool(self.resume), "resume", "a checkpoint path or 'none'")
-        _check(self.checkpoint_every >= 0, "checkpoint_every", "must be >= 0")
-        _check(self.eval_every >= 0, "eval_every", "must be >= 0")
-        _positive(self, "eval_episodes", "final_eval_episodes")
+        require(bool(self.resume), "resume", "a checkpoint path or 'none'")
+        require(self.checkpoint_every >= 0, "checkpoint_every", "must be >= 0")
+        require(self.eval_every >= 0, "eval_every", "must be >= 0")
+        require_positive(self, "eval_episodes", "final_eval_episodes")
 
 
 # --------------------------------------------------------------------------- safety
@@ -276,10 +277,10 @@ class SafetyConfig:
     max_fault_time: float = 0.2  # s of consecutive sensor faults before the robot stops
 
     def validate(self) -> None:
-        _positive(self, "rate_limit", "v_limit", "force_range", "velocity_range", "fault_ramp",
-                  "max_fault_time")  # fmt: skip
-        _check(self.passivity_relax >= 1.0, "passivity_relax", "must be >= 1 (1 = the bound)")
-        _check(self.v_moving >= 0, "v_moving", "must be >= 0")
+        require_positive(self, "rate_limit", "v_limit", "force_range", "velocity_range",
+                         "fault_ramp", "max_fault_time")  # fmt: skip
+        require(self.passivity_relax >= 1.0, "passivity_relax", "must be >= 1 (1 = the bound)")
+        require(self.v_moving >= 0, "v_moving", "must be >= 0")
 
 
 # --------------------------------------------------------------------------- faults
@@ -297,9 +298,9 @@ class FaultsConfig:
 
     def validate(self) -> None:
         for name in ("level", "force_noise", "force_bias", "velocity_noise", "v_saturation"):
-            _check(getattr(self, name) >= 0, name, "must be >= 0")
-        _check(self.delay >= 0, "delay", "must be >= 0")
-        _check(0.0 <= self.drop <= 1.0, "drop", "must be in [0, 1]")
+            require(getattr(self, name) >= 0, name, "must be >= 0")
+        require(self.delay >= 0, "delay", "must be >= 0")
+        require(0.0 <= self.drop <= 1.0, "drop", "must be in [0, 1]")
 
 
 # --------------------------------------------------------------------------- eval
@@ -319,20 +320,20 @@ class EvalConfig:
     bootstrap: int = 2000  # resamples for the intervals of a grid
 
     def validate(self) -> None:
-        _check(self.episodes >= 1, "episodes", f"must be >= 1, got {self.episodes}")
-        _check(self.batch >= 1, "batch", "must be >= 1")
-        _check(0 < self.confidence < 1, "confidence", "must be in (0, 1)")
+        require(self.episodes >= 1, "episodes", f"must be >= 1, got {self.episodes}")
+        require(self.batch >= 1, "batch", "must be >= 1")
+        require(0 < self.confidence < 1, "confidence", "must be in (0, 1)")
         for c in self.controllers:
-            _check(c in CONTROLLERS, "controllers", f"unknown controller '{c}', use {CONTROLLERS}")
+            require(c in CONTROLLERS, "controllers", f"unknown controller '{c}', use {CONTROLLERS}")
         for i in self.ids:
-            _check(i in FITTS_IDS, "ids", f"unknown id {i}, use {FITTS_IDS}")
+            require(i in FITTS_IDS, "ids", f"unknown id {i}, use {FITTS_IDS}")
         for h in self.humans:
-            _check(h in ("cvae", "parametric", "heldout"), "humans",
+            require(h in ("cvae", "parametric", "heldout"), "humans",
                    f"unknown person '{h}', use cvae|parametric|heldout")  # fmt: skip
         for f in self.fault_levels:
-            _check(f >= 0, "fault_levels", "must be >= 0")
-        _check(len(self.train_seeds) >= 1, "train_seeds", "needs at least one seed")
-        _check(self.bootstrap >= 100, "bootstrap", "must be >= 100")
+            require(f >= 0, "fault_levels", "must be >= 0")
+        require(len(self.train_seeds) >= 1, "train_seeds", "needs at least one seed")
+        require(self.bootstrap >= 100, "bootstrap", "must be >= 100")
 
 
 # --------------------------------------------------------------------------- paths
@@ -343,7 +344,7 @@ class PathsConfig:
     cache: str = "${comanip.cache:}"
 
     def validate(self) -> None:
-        _check(bool(self.cache), "cache", "must not be empty")
+        require(bool(self.cache), "cache", "must not be empty")
 
 
 # --------------------------------------------------------------------------- data
@@ -357,7 +358,7 @@ class DataConfig:
     overwrite: bool = False  # replace an existing store at an explicit path
 
     def validate(self) -> None:
-        _check(bool(self.store), "store", "must be a path or 'auto'")
+        require(bool(self.store), "store", "must be a path or 'auto'")
 
 
 # --------------------------------------------------------------------------- deploy
@@ -374,8 +375,8 @@ class DeployConfig:
     lock_memory: bool = True  # mlockall: no page faults inside the loop
 
     def validate(self) -> None:
-        _positive(self, "duration", "sensor_timeout", "watchdog")
-        _check(0 <= self.realtime_priority <= 99, "realtime_priority", "must be in [0, 99]")
+        require_positive(self, "duration", "sensor_timeout", "watchdog")
+        require(0 <= self.realtime_priority <= 99, "realtime_priority", "must be in [0, 99]")
 
 
 # --------------------------------------------------------------------------- root
@@ -419,7 +420,7 @@ class Config:
     # the primary metrics
 
     def __post_init__(self) -> None:
-        _check(self.id in FITTS_IDS, "id", f"must be one of {FITTS_IDS}, got {self.id}")
+        require(self.id in FITTS_IDS, "id", f"must be one of {FITTS_IDS}, got {self.id}")
         for name in SECTIONS:
             section = getattr(self, name)
             try:

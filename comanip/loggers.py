@@ -14,7 +14,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
-from comanip.config import _check, component, schema
+from comanip.config import component, require, schema
 
 
 def wandb_mode(mode: str) -> str:
@@ -72,7 +72,8 @@ class LoggerConfig:
     project: str = "comanip"
 
     def validate(self) -> None:
-        _check(self.kind == type(self).kind, "kind", f"must be '{type(self).kind}' for this schema")
+        kind = type(self).kind
+        require(self.kind == kind, "kind", f"must be '{kind}' for this schema")
 
 
 @schema("logger", "csv")
@@ -93,9 +94,9 @@ class TensorboardLoggerConfig(LoggerConfig):
 
     def validate(self) -> None:
         super().validate()
-        _check(find_spec("tensorboard") is not None, "kind",
-               "logger=tensorboard needs the tensorboard extra: pip install -e \".[tensorboard]\" "
-               "(or pip install tensorboard)")  # fmt: skip
+        require(find_spec("tensorboard") is not None, "kind",
+                "logger=tensorboard needs the tensorboard extra: pip install -e \".[tensorboard]\" "
+                "(or pip install tensorboard)")  # fmt: skip
 
     def build(self, log_dir: Path, exp_name: str):
         from torchrl.record.loggers import TensorboardLogger
@@ -112,7 +113,7 @@ class WandbLoggerConfig(LoggerConfig):
 
     def validate(self) -> None:
         super().validate()
-        _check(self.mode in ("auto", "online", "offline"), "mode", "auto|online|offline")
+        require(self.mode in ("auto", "online", "offline"), "mode", "auto|online|offline")
 
     def build(self, log_dir: Path, exp_name: str):
         from torchrl.record.loggers import WandbLogger

@@ -121,7 +121,7 @@ def test_cvae_person_plugs_into_the_env(tmp_path):
 def test_fit_human_command_on_a_small_store(tmp_path):
     import json
 
-    from comanip.stages.fit_human import run as fit_human
+    from comanip.fit_human import run as fit_human  # the command: prepares, then reports
 
     cfg = comanip.compose([
         "human=cvae", f"paths.cache={tmp_path / 'cache'}", "source.sessions=1",
@@ -164,7 +164,7 @@ def test_fit_human_command_on_a_small_store(tmp_path):
 @pytest.fixture(scope="module")
 def default_fidelity(tmp_path_factory):
     """The default C-VAE (the cache's, fitted on demand, ~9 min) and its fidelity report."""
-    from comanip.stages.fit_human import run as fit_human
+    from comanip.fit_human import run as fit_human  # the command: prepares, then reports
 
     return fit_human(comanip.compose(["human=cvae"]), tmp_path_factory.mktemp("fit_human"))
 
@@ -191,3 +191,13 @@ def test_default_person_is_faithful_diverse_and_parks(panel, default_fidelity):
         cfg = comanip.prepare(comanip.compose(["agent=ann", "human=cvae", f"id={fid}"]))
         per = measure(cfg, run_episodes(cfg, 60, seed=3))
         assert np.mean([e["success"] for e in per]) >= 0.9
+
+
+def test_fit_human_keeps_the_learned_persons_overrides():
+    """``fit_human human=cvae human.epochs=2`` fits for 2 epochs (the command once replaced the
+    whole section by the C-VAE's defaults)."""
+    from comanip.stages.fit_human import with_cvae
+
+    given = comanip.compose(["human=cvae", "human.epochs=2"])
+    assert with_cvae(given).human.epochs == 2
+    assert with_cvae(comanip.compose([])).human.kind == "cvae"  # human=parametric: defaults

@@ -28,7 +28,7 @@ from torchrl.envs.transforms import ObservationNorm
 from torchrl.modules import MLP, QValueActor
 
 from comanip.artifacts.checkpoints import CheckpointError, check_matches, load_checkpoint, resolved
-from comanip.config import CONDITIONS, NOT_IN_KEY, _check, _positive, component, schema
+from comanip.config import CONDITIONS, NOT_IN_KEY, component, require, require_positive, schema
 from comanip.sim.observation import obs_size
 
 log = logging.getLogger(__name__)
@@ -182,8 +182,8 @@ class FixedAgentConfig(AgentSchema):
     checkpoint: str = "none"
 
     def validate(self) -> None:
-        _check(self.kind == "fixed", "kind", "must be 'fixed' for this schema")
-        _check(self.gain in CONDITIONS, "gain", f"min|nom|max, got '{self.gain}'")
+        require(self.kind == "fixed", "kind", "must be 'fixed' for this schema")
+        require(self.gain in CONDITIONS, "gain", f"min|nom|max, got '{self.gain}'")
 
     def pinned_gain(self, cfg: DictConfig) -> float:
         return float(cfg.plant[f"G_{self.gain}"])
@@ -201,7 +201,7 @@ class AnnAgentConfig(AgentSchema):
     checkpoint: str = "none"
 
     def validate(self) -> None:
-        _check(self.kind == "ann", "kind", "must be 'ann' for this schema")
+        require(self.kind == "ann", "kind", "must be 'ann' for this schema")
 
     def build(self, cfg: DictConfig) -> ConstantPolicy:
         return ConstantPolicy(unit_index(cfg))
@@ -239,18 +239,18 @@ class DDQNAgentConfig(AgentSchema):
     grad_clip: float = 10.0  # max gradient norm
 
     def validate(self) -> None:
-        _check(self.kind == "ddqn", "kind", "must be 'ddqn' for this schema")
-        _positive(self, "episodes", "batch_size", "memory", "lr", "target_sync_episodes", "envs",
-                  "grad_clip")  # fmt: skip
-        _check(self.steps_per_batch >= 0, "steps_per_batch", "must be >= 0 (0: automatic)")
-        _check(0.0 <= self.gamma < 1.0, "gamma", f"must be in [0, 1), got {self.gamma}")
-        _check(0.0 < self.eps_decay <= 1.0, "eps_decay", "must be in (0, 1]")
-        _check(0.0 <= self.eps_end <= self.eps_init <= 1.0, "eps_end",
-               "needs 0 <= eps_end <= eps_init <= 1")  # fmt: skip
-        _check(len(self.hidden) >= 1 and min(self.hidden) >= 1, "hidden", "layer sizes >= 1")
-        _check(self.updates_per_batch >= 0, "updates_per_batch", "must be >= 0")
-        _check(self.warmup_frames >= 0, "warmup_frames", "must be >= 0")
-        _check(self.batch_size <= self.memory, "batch_size", "must be <= memory")
+        require(self.kind == "ddqn", "kind", "must be 'ddqn' for this schema")
+        require_positive(self, "episodes", "batch_size", "memory", "lr", "target_sync_episodes",
+                         "envs", "grad_clip")  # fmt: skip
+        require(self.steps_per_batch >= 0, "steps_per_batch", "must be >= 0 (0: automatic)")
+        require(0.0 <= self.gamma < 1.0, "gamma", f"must be in [0, 1), got {self.gamma}")
+        require(0.0 < self.eps_decay <= 1.0, "eps_decay", "must be in (0, 1]")
+        require(0.0 <= self.eps_end <= self.eps_init <= 1.0, "eps_end",
+                "needs 0 <= eps_end <= eps_init <= 1")  # fmt: skip
+        require(len(self.hidden) >= 1 and min(self.hidden) >= 1, "hidden", "layer sizes >= 1")
+        require(self.updates_per_batch >= 0, "updates_per_batch", "must be >= 0")
+        require(self.warmup_frames >= 0, "warmup_frames", "must be >= 0")
+        require(self.batch_size <= self.memory, "batch_size", "must be <= memory")
 
     def build(self, cfg: DictConfig) -> TensorDictSequential:
         """The trained agent's greedy policy from ``agent.checkpoint`` (resolved at the top)."""

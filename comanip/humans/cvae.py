@@ -30,7 +30,7 @@ from comanip.artifacts.checkpoints import (
     resolved,
 )
 from comanip.artifacts.keys import digest, section_key
-from comanip.config import NOT_IN_KEY, USE_ONLY, _check, _positive, schema
+from comanip.config import NOT_IN_KEY, USE_ONLY, require, require_positive, schema
 
 CHANNELS = ("F_h", "v", "G_H", "d2t")
 SHAPE_KEYS = (
@@ -320,17 +320,17 @@ class CVAEHumanConfig:
     fit_seed: int = 0
 
     def validate(self) -> None:
-        _check(self.kind == "cvae", "kind", "must be 'cvae' for this schema")
-        _check(self.window >= 8, "window", "must be >= 8")
-        _check(len(self.channels) >= 1 and min(self.channels) >= 1, "channels", "sizes >= 1")
-        _positive(self, "kernel", "latent", "hidden", "lr", "batch", "epochs", "force_limit")
-        _check(self.kl_weight >= 0, "kl_weight", "must be >= 0")
-        _check(self.force_input_noise >= 0, "force_input_noise", "must be >= 0")
-        _check(self.rollout_epochs >= 0, "rollout_epochs", "must be >= 0")
-        _positive(self, "rollout_batch", "rollout_lr")
-        _check(self.xi_0 >= 0, "xi_0", "must be >= 0")
-        _positive(self, "xi_lambda")
-        _check(0 < self.train_fraction < 1, "train_fraction", "must be in (0, 1)")
+        require(self.kind == "cvae", "kind", "must be 'cvae' for this schema")
+        require(self.window >= 8, "window", "must be >= 8")
+        require(len(self.channels) >= 1 and min(self.channels) >= 1, "channels", "sizes >= 1")
+        require_positive(self, "kernel", "latent", "hidden", "lr", "batch", "epochs", "force_limit")
+        require(self.kl_weight >= 0, "kl_weight", "must be >= 0")
+        require(self.force_input_noise >= 0, "force_input_noise", "must be >= 0")
+        require(self.rollout_epochs >= 0, "rollout_epochs", "must be >= 0")
+        require_positive(self, "rollout_batch", "rollout_lr")
+        require(self.xi_0 >= 0, "xi_0", "must be >= 0")
+        require_positive(self, "xi_lambda")
+        require(0 < self.train_fraction < 1, "train_fraction", "must be in (0, 1)")
 
     def build(self, cfg: DictConfig, dt: float) -> CVAEHuman:
         """The learned person; ``human.checkpoint`` must be a path (resolved at the top)."""

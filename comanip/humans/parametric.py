@@ -18,7 +18,7 @@ from omegaconf import DictConfig
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from comanip.config import PanelConfig, _check, schema
+from comanip.config import PanelConfig, require, schema
 
 SUBJECT_PARAMS = PanelConfig.ranges()
 
@@ -234,7 +234,7 @@ class ParametricHumanConfig:
     kind: str = "parametric"
 
     def validate(self) -> None:
-        _check(self.kind == "parametric", "kind", "must be 'parametric' for this schema")
+        require(self.kind == "parametric", "kind", "must be 'parametric' for this schema")
 
     def build(self, cfg: DictConfig, dt: float) -> ParametricHuman:
         return ParametricHuman(Panel(cfg.panel), D=cfg.task.D, dt=dt, K=cfg.plant.K,

@@ -28,7 +28,7 @@ from comanip.artifacts.checkpoints import (
     resolved,
 )
 from comanip.artifacts.keys import digest, section_key
-from comanip.config import NOT_IN_KEY, _check, _positive, component, schema
+from comanip.config import NOT_IN_KEY, component, require, require_positive, schema
 
 CLASSES = ("accelerate", "decelerate", "no_change")
 ACCELERATE, DECELERATE, NO_CHANGE = 0, 1, 2
@@ -189,14 +189,15 @@ class IntentConfig:
     fit_seed: int = 0
 
     def validate(self) -> None:
-        _check(self.kind == type(self).kind, "kind", f"must be '{type(self).kind}' for this schema")
-        _check(self.window >= 1, "window", "must be >= 1")
-        _check(self.threshold > 0, "threshold", "must be > 0")
-        _check(self.peak_smoothing >= 0, "peak_smoothing", "must be >= 0")
-        _check(len(self.hidden) >= 1 and min(self.hidden) >= 1, "hidden", "layer sizes >= 1")
-        _check(self.l2 >= 0, "l2", "must be >= 0")
-        _positive(self, "lr", "batch", "epochs")
-        _check(self.patience >= 0, "patience", "must be >= 0")
+        kind = type(self).kind
+        require(self.kind == kind, "kind", f"must be '{kind}' for this schema")
+        require(self.window >= 1, "window", "must be >= 1")
+        require(self.threshold > 0, "threshold", "must be > 0")
+        require(self.peak_smoothing >= 0, "peak_smoothing", "must be >= 0")
+        require(len(self.hidden) >= 1 and min(self.hidden) >= 1, "hidden", "layer sizes >= 1")
+        require(self.l2 >= 0, "l2", "must be >= 0")
+        require_positive(self, "lr", "batch", "epochs")
+        require(self.patience >= 0, "patience", "must be >= 0")
 
     def build(self, cfg: DictConfig) -> TensorDictModuleBase:
         """The MLP from ``intent.checkpoint``, which must be a path (resolved at the top)."""

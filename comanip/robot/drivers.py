@@ -16,7 +16,7 @@ from typing import ClassVar, Protocol
 
 from omegaconf import DictConfig
 
-from comanip.config import _check, _positive, component, schema
+from comanip.config import component, require, require_positive, schema
 
 log = logging.getLogger(__name__)
 
@@ -235,8 +235,8 @@ class SimRobotConfig:
     max_speed: float = 0.6  # m/s, as the UR driver's clamp
 
     def validate(self) -> None:
-        _check(self.kind == "sim", "kind", "must be 'sim' for this schema")
-        _positive(self, "max_speed")
+        require(self.kind == "sim", "kind", "must be 'sim' for this schema")
+        require_positive(self, "max_speed")
 
     needs_world: ClassVar[bool] = True
 
@@ -256,10 +256,10 @@ class URRobotConfig:
     max_speed: float = 0.6  # m/s, below the robot's own limits
 
     def validate(self) -> None:
-        _check(self.kind == "ur_rtde", "kind", "must be 'ur_rtde' for this schema")
-        _check(bool(self.host), "host", "give the robot's address: robot.host=192.168.1.10")
-        _check(self.axis in (0, 1, 2), "axis", "0, 1 or 2")
-        _positive(self, "acceleration", "max_speed")
+        require(self.kind == "ur_rtde", "kind", "must be 'ur_rtde' for this schema")
+        require(bool(self.host), "host", "give the robot's address: robot.host=192.168.1.10")
+        require(self.axis in (0, 1, 2), "axis", "0, 1 or 2")
+        require_positive(self, "acceleration", "max_speed")
 
     needs_world: ClassVar[bool] = False
 
@@ -277,10 +277,10 @@ class SimSensorConfig:
     glitches: list[list[float]] = field(default_factory=list)
 
     def validate(self) -> None:
-        _check(self.kind == "sim", "kind", "must be 'sim' for this schema")
-        _check(self.silent_after >= 0, "silent_after", "must be >= 0")
+        require(self.kind == "sim", "kind", "must be 'sim' for this schema")
+        require(self.silent_after >= 0, "silent_after", "must be >= 0")
         for g in self.glitches:
-            _check(len(g) == 2 and g[0] >= 0, "glitches", "pairs [time s >= 0, value N]")
+            require(len(g) == 2 and g[0] >= 0, "glitches", "pairs [time s >= 0, value N]")
 
     needs_world: ClassVar[bool] = True
 
@@ -301,10 +301,10 @@ class NetFTSensorConfig:
     sign: float = 1.0  # +1 if pushing the cart forward reads positive
 
     def validate(self) -> None:
-        _check(self.kind == "netft", "kind", "must be 'netft' for this schema")
-        _check(bool(self.host), "host", "give the sensor's address: sensor.host=192.168.1.1")
-        _check(self.axis in (0, 1, 2), "axis", "0, 1 or 2")
-        _positive(self, "counts_per_force")
+        require(self.kind == "netft", "kind", "must be 'netft' for this schema")
+        require(bool(self.host), "host", "give the sensor's address: sensor.host=192.168.1.1")
+        require(self.axis in (0, 1, 2), "axis", "0, 1 or 2")
+        require_positive(self, "counts_per_force")
 
     needs_world: ClassVar[bool] = False
 

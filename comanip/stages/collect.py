@@ -21,7 +21,7 @@ from comanip.artifacts.store import (
     import_csv,
     write_store,
 )
-from comanip.config import CONDITIONS, FITTS_IDS, RewardConfig, _check, component, derive, schema
+from comanip.config import CONDITIONS, FITTS_IDS, RewardConfig, component, derive, require, schema
 from comanip.humans.parametric import ParametricHumanConfig
 from comanip.intent.estimator import NoIntentConfig
 from comanip.utils import check_writable
@@ -148,13 +148,13 @@ class SyntheticSourceConfig:
     ids: list[int] = field(default_factory=lambda: list(FITTS_IDS))
 
     def validate(self) -> None:
-        _check(self.kind == "synthetic", "kind", "must be 'synthetic' for this schema")
-        _check(self.sessions >= 1, "sessions", "must be >= 1")
-        _check(self.reps_per_session >= 1, "reps_per_session", "must be >= 1")
+        require(self.kind == "synthetic", "kind", "must be 'synthetic' for this schema")
+        require(self.sessions >= 1, "sessions", "must be >= 1")
+        require(self.reps_per_session >= 1, "reps_per_session", "must be >= 1")
         for c in self.conditions:
-            _check(c in CONDITIONS, "conditions", f"unknown condition '{c}', use {CONDITIONS}")
+            require(c in CONDITIONS, "conditions", f"unknown condition '{c}', use {CONDITIONS}")
         for i in self.ids:
-            _check(i in FITTS_IDS, "ids", f"unknown id {i}, use {FITTS_IDS}")
+            require(i in FITTS_IDS, "ids", f"unknown id {i}, use {FITTS_IDS}")
 
     reads_store: ClassVar[bool] = False
 
@@ -173,8 +173,8 @@ class CsvSourceConfig:
     allow_outside: bool = False  # read manifest entries outside the folder (absolute, ../)
 
     def validate(self) -> None:
-        _check(self.kind == "csv", "kind", "must be 'csv' for this schema")
-        _check(bool(self.path), "path", "give the folder of the recorded trials: source.path=DIR")
+        require(self.kind == "csv", "kind", "must be 'csv' for this schema")
+        require(bool(self.path), "path", "give the folder of the recorded trials: source.path=DIR")
 
     reads_store: ClassVar[bool] = False
 
@@ -191,7 +191,7 @@ class StoreSourceConfig:
     kind: str = "store"
 
     def validate(self) -> None:
-        _check(self.kind == "store", "kind", "must be 'store' for this schema")
+        require(self.kind == "store", "kind", "must be 'store' for this schema")
 
     reads_store: ClassVar[bool] = True
 

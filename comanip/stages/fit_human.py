@@ -25,7 +25,7 @@ from comanip.agents.policies import FixedAgentConfig
 from comanip.artifacts.checkpoints import load_checkpoint, save_checkpoint
 from comanip.artifacts.store import TrialStore
 from comanip.config import CONDITIONS as FIXED
-from comanip.config import derive, validate
+from comanip.config import derive, schema_of, validate
 from comanip.episodes.analysis import normalized_profile, trial_metrics
 from comanip.episodes.rollout import measure, run_episodes
 from comanip.humans.cvae import (
@@ -459,5 +459,8 @@ def heldout_config(cfg: DictConfig) -> DictConfig:
 
 
 def with_cvae(cfg: DictConfig) -> DictConfig:
-    """``python -m comanip.fit_human`` without ``human=cvae``: the C-VAE's defaults."""
+    """``python -m comanip.fit_human`` without ``human=cvae``: the C-VAE's defaults; with it,
+    the config as given (its ``human.*`` overrides kept)."""
+    if issubclass(schema_of(cfg.human, "human"), CVAEHumanConfig):
+        return cfg
     return derive(cfg, human=CVAEHumanConfig())
