@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import atexit
 import json
 import logging
 import math
@@ -206,7 +207,13 @@ def entry(main: Callable[[], Any], before: Callable[[], Any] | None = None) -> N
         said = str(stop.args[0]) if stop.args else ""
         default = "terminated" if isinstance(stop, Terminated) else "interrupted"
         print(f"comanip: {said if said and said != default else default}", file=sys.stderr)
-        sys.exit(143 if isinstance(stop, Terminated) else 130)
+        # the exit handlers (multiprocessing's cleanup, logging), then os._exit: an interrupt
+        # that lands inside a half-done import of torch once made the interpreter's own
+        # finalization end with SIGINT (status -2) although the interrupt was handled
+        atexit._run_exitfuncs()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(143 if isinstance(stop, Terminated) else 130)
 
 
 def fail(message: str) -> None:
