@@ -152,7 +152,8 @@ def run_command(run: Callable[..., Any], cfg) -> Any:
     folders = [run_dir]
     if hydra_cfg.mode == RunMode.MULTIRUN:  # (resolving the sweep dir would make it)
         folders.append(Path(hydra_cfg.sweep.dir))
-    logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO banners are not ours
+    for banner in ("torchrl", "matplotlib"):  # their INFO banners are not ours
+        logging.getLogger(banner).setLevel(logging.WARNING)
     log = logging.getLogger("comanip")
     log.info("%s: run dir %s", hydra_cfg.job.name, run_dir)
     try:
