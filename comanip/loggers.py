@@ -6,7 +6,6 @@ says otherwise, so a fresh machine without network never blocks on a login.
 
 from __future__ import annotations
 
-import csv
 import os
 from dataclasses import dataclass
 from importlib.util import find_spec
@@ -15,6 +14,7 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 from comanip.config import component, require, schema
+from comanip.utils import atomic_write, csv_text
 
 
 def wandb_mode(mode: str) -> str:
@@ -44,13 +44,9 @@ def log_rows(logger, prefix: str, rows: list[dict]) -> None:
     from torchrl.record.loggers import CSVLogger
 
     if isinstance(logger, CSVLogger):  # its scalars would be one file of one row per column
-        folder = Path(logger.experiment.log_dir)
-        folder.mkdir(parents=True, exist_ok=True)
         columns = list(dict.fromkeys(k for r in rows for k in r))
-        with (folder / f"{prefix}.csv").open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
-            writer.writeheader()
-            writer.writerows(rows)
+        path = Path(logger.experiment.log_dir) / f"{prefix}.csv"
+        atomic_write(path, lambda p: p.write_text(csv_text(rows, columns)))
         return
     for step, row in enumerate(rows):
         log_row(logger, prefix, row, step=step)

@@ -8,8 +8,6 @@ the traces into per-episode metrics; ``summary_row`` aggregates them into one ro
 
 from __future__ import annotations
 
-import csv
-import io
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,7 +23,7 @@ from comanip.episodes.env import TRACE_KEYS, make_env
 from comanip.progress import Progress
 from comanip.sim.metrics import METRICS, SCALED, episode_metrics, gain_shape, summarize
 from comanip.sim.reward import chunk_measures
-from comanip.utils import atomic_write, write_json
+from comanip.utils import atomic_write, csv_text, write_json
 
 ROW_KEYS = ("controller", "human", "id", "episodes")
 SHIELD = ("shield_clips", "shield_faults", "shield_stops")  # interventions per episode
@@ -186,23 +184,6 @@ def evaluate_config(
         controller_name(cfg), human_name(cfg), int(cfg.id), per_episode, float(cfg.eval.confidence)
     )
     return [row], per_episode, eps
-
-
-def csv_text(rows: Iterable[Mapping], columns: list[str] | None = None) -> str:
-    rows = list(rows)
-    columns = columns or list(rows[0].keys())
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=columns, extrasaction="ignore", lineterminator="\n")
-    writer.writeheader()
-    for r in rows:
-        writer.writerow({k: _fmt(r.get(k)) for k in columns})
-    return buf.getvalue()
-
-
-def _fmt(value):
-    if isinstance(value, float):
-        return "" if np.isnan(value) else repr(value)
-    return value
 
 
 def write_outputs(

@@ -23,7 +23,7 @@ from omegaconf import DictConfig, OmegaConf
 from comanip.agents.policies import AnnAgentConfig, DDQNAgentConfig, FixedAgentConfig
 from comanip.config import CONTROLLERS, FaultsConfig, derive
 from comanip.episodes.analysis import normalized_profile
-from comanip.episodes.rollout import csv_text, measure, run_episodes
+from comanip.episodes.rollout import measure, run_episodes
 from comanip.humans.cvae import CVAEHumanConfig
 from comanip.humans.parametric import ParametricHumanConfig
 from comanip.progress import Progress
@@ -31,7 +31,7 @@ from comanip.reporting.comparison import draw
 from comanip.sim.metrics import METRICS, SCALED
 from comanip.sim.task import zone_width
 from comanip.stages.resolve import prepare, resolve_agent_checkpoint
-from comanip.utils import atomic_write, write_json
+from comanip.utils import atomic_write, csv_text, write_json
 
 log = logging.getLogger(__name__)
 ORDER = CONTROLLERS

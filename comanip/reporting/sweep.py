@@ -19,9 +19,8 @@ import yaml
 from omegaconf import DictConfig
 
 from comanip.config import ConfigError
-from comanip.episodes.rollout import csv_text
 from comanip.reporting.figures import plt, save
-from comanip.utils import atomic_write
+from comanip.utils import atomic_write, csv_text
 
 
 def _overrides(run: Path) -> dict[str, str]:
