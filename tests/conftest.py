@@ -65,3 +65,9 @@ def human_checkpoint(tmp_path_factory):
     save_checkpoint(path, "human", build(fit_settings(cfg)).state_dict(),
                     {"config": fit_settings(cfg)})  # fmt: skip
     return path
+
+
+def pytest_sessionfinish(session, exitstatus):
+    import forked
+
+    forked.close()

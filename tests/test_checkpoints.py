@@ -9,6 +9,7 @@ import sys
 import textwrap
 import time
 
+import forked
 import pytest
 import torch
 
@@ -97,10 +98,7 @@ def test_manifest_has_versions_and_hashes(tmp_path):
 
 
 def _cli(tmp_path, *args, env=None):
-    return subprocess.run(
-        [sys.executable, "-m", *args, f"hydra.run.dir={tmp_path / 'run'}"],
-        capture_output=True, text=True, env=env, timeout=600,
-    )  # fmt: skip
+    return forked.run([*args, f"hydra.run.dir={tmp_path / 'run'}"], env=env)
 
 
 @pytest.mark.parametrize(

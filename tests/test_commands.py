@@ -1,7 +1,8 @@
 """Every command as a user runs it, against hostile paths and failing disks: refused in one line
 with exit status 2, nothing outside the tool's own folders changed, no traceback.
 
-Commands run as subprocesses, several at once (each spends most of its time importing)."""
+Commands run as processes of their own, several at once: forks of the warm interpreter of
+``forked`` (real subprocesses where a private mount namespace wraps them)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import forked
 import pytest
 
 import comanip
@@ -42,6 +44,8 @@ def user_folder(root: Path) -> Path:
 
 
 def launch(args: list[str], cwd: Path, env: dict | None = None, wrap: list[str] = ()):
+    if not wrap:
+        return forked.start(args, cwd=cwd, env=env)
     cmd = [*wrap, sys.executable, "-m", *args]
     return subprocess.Popen(cmd, cwd=cwd, env=env or dict(os.environ), text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip

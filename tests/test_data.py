@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import collections
 import hashlib
-import subprocess
-import sys
 from pathlib import Path
 
+import forked
 import numpy as np
 import pandas as pd
 import pytest
@@ -308,11 +307,8 @@ def test_bad_input_exits_nonzero_from_the_command_line(tmp_path):
     src, out = tmp_path / "rec", tmp_path / "store"
     _good(src)
     BAD_CASES["nan"](src)
-    res = subprocess.run(
-        [sys.executable, "-m", "comanip.collect", "source=csv", f"source.path={src}",
-         f"data.store={out}", f"hydra.run.dir={tmp_path / 'run'}"],
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
+    res = forked.run(["comanip.collect", "source=csv", f"source.path={src}", f"data.store={out}",
+                      f"hydra.run.dir={tmp_path / 'run'}"], timeout=120)  # fmt: skip
     assert res.returncode == 2
     assert "trial1.csv, row 5, column x: missing value (empty cell)" in res.stderr
     assert not out.exists()

@@ -5,9 +5,9 @@ from __future__ import annotations
 import csv
 import json
 import subprocess
-import sys
 from pathlib import Path
 
+import forked
 import numpy as np
 import pytest
 
@@ -24,10 +24,8 @@ ROW_KEYS = [
 def evaluate_cli(
     tmp_path: Path, *overrides: str, multirun: bool = False
 ) -> subprocess.CompletedProcess:
-    cmd = (
-        [sys.executable, "-m", "comanip.evaluate"] + (["-m"] if multirun else []) + list(overrides)
-    )
-    return subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    args = ["comanip.evaluate"] + (["-m"] if multirun else []) + list(overrides)
+    return forked.run(args, cwd=tmp_path, timeout=300)
 
 
 def test_cli_writes_metrics(tmp_path):

@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import forked
 import pytest
 
 from comanip.artifacts.checkpoints import load_checkpoint
@@ -35,28 +36,32 @@ def _wait_for_training(run: Path, proc: subprocess.Popen, timeout: float = 180) 
     time.sleep(0.5)
 
 
-@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_training_interrupted_saves_its_state_in_one_line(tmp_path, sig, code):
-    run = tmp_path / "run"
-    proc = _start(run)
-    _wait_for_training(run, proc)
-    proc.send_signal(sig)
-    _, err = proc.communicate(timeout=120)
-    lines = [line for line in err.strip().splitlines() if line.strip()]
-    assert proc.returncode == code, err[-3000:]
-    assert "Traceback" not in err and len(lines) == 1, err[-3000:]
-    last = run / "checkpoints" / "last.pt"
-    assert f"last checkpoint {last}; resume with train.resume={last}" in lines[0]
-    state, _ = load_checkpoint(last, "agent")
-    episodes = int(state["counters"]["episodes"])
-    assert episodes > 0
-    # it resumes from there (and stops at the budget it is now given)
-    done = subprocess.run([sys.executable, "-m", "comanip.train", *TRAIN,
-                           f"agent.episodes={episodes + 4}", f"train.resume={last}",
-                           f"hydra.run.dir={tmp_path / 'resumed'}"],
-                          capture_output=True, text=True, timeout=300)  # fmt: skip
-    assert done.returncode == 0, done.stderr[-3000:]
-    assert f"resumed {last} at {episodes} episodes" in done.stdout
+def test_training_interrupted_saves_its_state_in_one_line(tmp_path):
+    """Ctrl-C (130) and SIGTERM (143), two runs side by side; each resumes from its state."""
+    signals = {"int": (signal.SIGINT, 130), "term": (signal.SIGTERM, 143)}
+    procs = {name: _start(tmp_path / name) for name in signals}
+    resumes = {}
+    for name, (sig, code) in signals.items():
+        run, proc = tmp_path / name, procs[name]
+        _wait_for_training(run, proc)
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=120)
+        lines = [line for line in err.strip().splitlines() if line.strip()]
+        assert proc.returncode == code, err[-3000:]
+        assert "Traceback" not in err and len(lines) == 1, err[-3000:]
+        last = run / "checkpoints" / "last.pt"
+        assert f"last checkpoint {last}; resume with train.resume={last}" in lines[0]
+        state, _ = load_checkpoint(last, "agent")
+        episodes = int(state["counters"]["episodes"])
+        assert episodes > 0
+        # it resumes from there (and stops at the budget it is now given)
+        resumes[name] = (last, episodes, forked.start(
+            ["comanip.train", *TRAIN, f"agent.episodes={episodes + 4}", f"train.resume={last}",
+             f"hydra.run.dir={tmp_path / (name + '-resumed')}"]))  # fmt: skip
+    for last, episodes, proc in resumes.values():
+        out, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err[-3000:]
+        assert f"resumed {last} at {episodes} episodes" in out
 
 
 @pytest.mark.parametrize(("sig", "code", "line"), [(signal.SIGINT, 130, "comanip: interrupted"),

@@ -3,9 +3,7 @@ any work."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
+import forked
 import pytest
 
 import comanip
@@ -24,12 +22,9 @@ def test_tensorboard_without_the_extra_is_refused_at_composition(monkeypatch):
 
 def test_tensorboard_writes_event_files_under_logs(tmp_path):
     pytest.importorskip("tensorboard")
-    out = subprocess.run(
-        [sys.executable, "-m", "comanip.evaluate", "agent=fixed_nom", "human=parametric", "id=4",
-         "eval.episodes=4", "eval.traces=false", "reward.scalers=none", "logger=tensorboard",
-         f"hydra.run.dir={tmp_path / 'run'}"],
-        capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+    out = forked.run(["comanip.evaluate", "agent=fixed_nom", "human=parametric", "id=4",
+                      "eval.episodes=4", "eval.traces=false", "reward.scalers=none",
+                      "logger=tensorboard", f"hydra.run.dir={tmp_path / 'run'}"])  # fmt: skip
     assert out.returncode == 0, out.stderr[-3000:]
     events = list((tmp_path / "run" / "logs").rglob("events.out.tfevents.*"))
     assert events and all(e.stat().st_size > 0 for e in events)
@@ -37,12 +32,9 @@ def test_tensorboard_writes_event_files_under_logs(tmp_path):
 
 
 def test_an_evaluation_logs_one_table_per_run_with_the_csv_logger(tmp_path):
-    out = subprocess.run(
-        [sys.executable, "-m", "comanip.evaluate", "agent=fixed_nom", "human=parametric", "id=4",
-         "eval.episodes=4", "eval.traces=false", "reward.scalers=none", "logger=csv",
-         f"hydra.run.dir={tmp_path / 'run'}"],
-        capture_output=True, text=True,
-    )  # fmt: skip
+    out = forked.run(["comanip.evaluate", "agent=fixed_nom", "human=parametric", "id=4",
+                      "eval.episodes=4", "eval.traces=false", "reward.scalers=none", "logger=csv",
+                      f"hydra.run.dir={tmp_path / 'run'}"])  # fmt: skip
     assert out.returncode == 0, out.stderr[-3000:]
     files = [p for p in (tmp_path / "run" / "logs").rglob("*") if p.is_file()]
     assert [p.name for p in files] == ["eval.csv"], files

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import logging
 import os
-import subprocess
-import sys
+
+import forked
 
 from comanip.progress import Progress, duration
 
@@ -46,13 +46,12 @@ def test_commands_with_stdout_redirected_log_progress_into_the_job_log(tmp_path,
     env = dict(os.environ, COMANIP_PROGRESS_EVERY="0")
     procs = {}
     for command, args in runs.items():
-        out = (tmp_path / f"{command}.out").open("w")  # not a terminal, as under nohup or Slurm
-        procs[command] = subprocess.Popen(
-            [sys.executable, "-m", f"comanip.{command}", *args,
-             f"hydra.run.dir={tmp_path / command}"],
-            stdout=out, stderr=subprocess.STDOUT, env=env)  # fmt: skip
+        # stdout a file, not a terminal, as under nohup or Slurm
+        procs[command] = forked.start([f"comanip.{command}", *args,
+                                       f"hydra.run.dir={tmp_path / command}"], env=env, merge=True)
     for command, proc in procs.items():
-        assert proc.wait(timeout=600) == 0, (tmp_path / f"{command}.out").read_text()[-3000:]
+        out, _ = proc.communicate(timeout=600)
+        assert proc.returncode == 0, out[-3000:]
         log = (tmp_path / command / f"{command}.log").read_text()
         progress = [line for line in log.splitlines() if "[comanip.progress]" in line]
         assert any(" started (" in line for line in progress), (command, log[-2000:])

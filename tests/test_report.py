@@ -3,9 +3,9 @@ and the primary metrics, a figure whose labels say what it shows, and where it a
 
 from __future__ import annotations
 
-import os
 import subprocess
-import sys
+
+import forked
 
 from comanip.reporting.figures import labels_of
 
@@ -19,8 +19,7 @@ def _table(stdout: str) -> str:
 
 
 def _run(args, **kwargs) -> subprocess.CompletedProcess:
-    out = subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True,
-                         env=dict(os.environ), **kwargs)  # fmt: skip
+    out = forked.run(args, **kwargs)
     assert out.returncode == 0, out.stderr[-3000:]
     return out
 
