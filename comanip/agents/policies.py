@@ -93,6 +93,7 @@ def make_policy(cfg: DictConfig) -> TensorDictModuleBase:
 
 
 # --------------------------------------------------------------------------- DDQN
+PRECISIONS = ("fp32", "bf16")  # of the DDQN update's forward and backward
 POLICY_KEYS = ("hidden",)  # the agent settings that decide the network's shape
 
 
@@ -237,6 +238,10 @@ class DDQNAgentConfig(AgentSchema):
     updates_per_batch: int = 256  # gradient steps after each collector batch
     warmup_frames: int = 2048  # transitions in the buffer before the first update
     grad_clip: float = 10.0  # max gradient norm
+    # the Q-network's forward and backward in the update: bf16 autocast (AMX/AVX-512 on a
+    # recent CPU; fp32 master weights, loss and optimizer) or plain fp32
+    precision: str = "bf16"
+    device: str = "cpu"  # the networks' and updates' device ("cuda" where one exists)
 
     def validate(self) -> None:
         require(self.kind == "ddqn", "kind", "must be 'ddqn' for this schema")
@@ -250,6 +255,9 @@ class DDQNAgentConfig(AgentSchema):
         require(len(self.hidden) >= 1 and min(self.hidden) >= 1, "hidden", "layer sizes >= 1")
         require(self.updates_per_batch >= 0, "updates_per_batch", "must be >= 0")
         require(self.warmup_frames >= 0, "warmup_frames", "must be >= 0")
+        require(self.precision in PRECISIONS, "precision", f"one of {', '.join(PRECISIONS)}")
+        require(self.device == "cpu" or self.device.startswith("cuda"), "device",
+                f"'cpu' or 'cuda[:k]', got '{self.device}'")  # fmt: skip
         require(self.batch_size <= self.memory, "batch_size", "must be <= memory")
 
     def build(self, cfg: DictConfig) -> TensorDictSequential:

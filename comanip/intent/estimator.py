@@ -97,9 +97,12 @@ class IntentNet(nn.Module):
                 nn.init.zeros_(m.bias)
 
     def forward(self, window: torch.Tensor) -> torch.Tensor:
-        """``[..., window, 2]`` -> logits ``[..., 3]``."""
-        z = (window - self.mean) / self.std
-        return self.mlp(z.flatten(-2))
+        """``[..., window, 2]`` -> logits ``[..., 3]``. Normalized over the flattened window
+        with the statistics tiled (the same values as broadcasting over the axis of 2, faster
+        every tick)."""
+        ticks = window.shape[-2]
+        z = (window.flatten(-2) - self.mean.repeat(ticks)) / self.std.repeat(ticks)
+        return self.mlp(z)
 
     def weights(self) -> list[torch.Tensor]:
         return [m.weight for m in self.mlp if isinstance(m, nn.Linear)]

@@ -23,9 +23,11 @@ Writes into the run dir: ``checkpoints/`` (periodic ``last.pt`` and ``final.pt``
 
 from __future__ import annotations
 
+import copy
 import logging
 import math
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -65,7 +67,7 @@ class Counters:
 def make_parts(cfg: DictConfig, env):
     """(policy, explore, loss, target updater, optimizer) for ``agent=ddqn``."""
     a = cfg.agent
-    policy = make_ddqn_policy(cfg)
+    policy = make_ddqn_policy(cfg).to(device_of(cfg))  # before the loss clones its parameters
     n_actions = len(cfg.env.multipliers)
     egreedy = EGreedyModule(Categorical(n_actions), eps_init=float(a.eps_init),
                             eps_end=float(a.eps_end), annealing_num_steps=1)  # fmt: skip
@@ -76,8 +78,25 @@ def make_parts(cfg: DictConfig, env):
     # HardUpdate copies when its counter reaches the interval, i.e. every interval + 1 steps;
     # it is stepped once per finished episode
     target = HardUpdate(loss, value_network_update_interval=int(a.target_sync_episodes) - 1)
-    optim = torch.optim.Adam(loss.parameters(), lr=float(a.lr))
+    # fused: one kernel for the whole parameter list (CPU and CUDA), the same Adam
+    optim = torch.optim.Adam(loss.parameters(), lr=float(a.lr), fused=True)
     return policy, explore, loss, target, optim
+
+
+def device_of(cfg: DictConfig) -> torch.device:
+    """The networks' device; ``agent.device=cuda`` without a GPU is a config error."""
+    device = torch.device(str(cfg.agent.device))
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("agent.device", f"is '{device}' but torch sees no CUDA device "
+                          f"(torch {torch.__version__}); use agent.device=cpu")  # fmt: skip
+    return device
+
+
+def autocast(cfg: DictConfig, device: torch.device):
+    """The update's mixed precision: bf16 autocast of the networks' matmuls, or nothing."""
+    if str(cfg.agent.precision) == "bf16":
+        return torch.autocast(device.type, dtype=torch.bfloat16)
+    return nullcontext()
 
 
 def sync_buffers(loss: DQNLoss) -> None:
@@ -90,8 +109,8 @@ def sync_buffers(loss: DQNLoss) -> None:
         target[key].data.copy_(online[key].data)
 
 
-def make_buffer(cfg: DictConfig) -> TensorDictReplayBuffer:
-    storage = LazyTensorStorage(int(cfg.agent.memory))
+def make_buffer(cfg: DictConfig, device: torch.device | str = "cpu") -> TensorDictReplayBuffer:
+    storage = LazyTensorStorage(int(cfg.agent.memory), device=device)
     return TensorDictReplayBuffer(storage=storage, batch_size=int(cfg.agent.batch_size))
 
 
@@ -106,10 +125,11 @@ def steps_per_batch(cfg: DictConfig, env) -> int:
     return steps
 
 
-def make_collector(env, explore, cfg: DictConfig) -> Collector:
+def make_collector(env, explore, cfg: DictConfig, device: torch.device | str = "cpu") -> Collector:
     frames = int(cfg.agent.envs) * steps_per_batch(cfg, env)
     return Collector(env, explore, frames_per_batch=frames, total_frames=-1,
-                     reset_at_each_iter=True, auto_register_policy_transforms=False)  # fmt: skip
+                     reset_at_each_iter=True, auto_register_policy_transforms=False,
+                     policy_device=device, env_device="cpu", storing_device=device)  # fmt: skip
 
 
 def epsilon(cfg: DictConfig, episodes: int) -> float:
@@ -121,9 +141,9 @@ def epsilon(cfg: DictConfig, episodes: int) -> float:
 # --------------------------------------------------------------------------- checkpoints
 def save_training(path: Path, cfg, policy, loss, target, optim, buffer, counters, env) -> Path:
     """Everything a resumed run needs, as tensors and numbers (loaded with weights_only)."""
-    state = {f"policy/{k}": v for k, v in policy.state_dict().items()}
+    state = {f"policy/{k}": v.cpu() for k, v in policy.state_dict().items()}
     params = loss.target_value_network_params.flatten_keys("/")
-    state.update({f"target/{k}": v.detach().clone() for k, v in params.items()})
+    state.update({f"target/{k}": v.detach().cpu().clone() for k, v in params.items()})
     state["buffer"] = buffer.state_dict()  # storage, writer and sampler, as TorchRL keeps them
     state["optimizer"] = optim.state_dict()
     state["counters"] = {f.name: getattr(counters, f.name) for f in fields(Counters)}
@@ -157,10 +177,16 @@ def load_training(path, cfg, policy, loss, target, optim, buffer, counters, env)
 
 # --------------------------------------------------------------------------- evaluation
 def evaluate_policy(cfg: DictConfig, policy, episodes: int, seed: int) -> list[dict]:
+    """Greedy episodes of ``policy`` (a CPU copy of it: the env lives on the CPU)."""
     policy.eval()
+    on_cpu = policy if _on_cpu(policy) else copy.deepcopy(policy).to("cpu")
     with torch.no_grad():
-        eps = run_episodes(cfg, episodes, seed=seed, policy=policy)
+        eps = run_episodes(cfg, episodes, seed=seed, policy=on_cpu)
     return measure(cfg, eps)
+
+
+def _on_cpu(module) -> bool:
+    return all(p.device.type == "cpu" for p in module.parameters())
 
 
 def summary(per: list[dict], confidence: float = 0.95) -> dict:
@@ -222,11 +248,12 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
              "reaches it is completed: up to one batch of at least agent.envs=%d more)",
              cfg.human.kind, int(a.episodes), int(a.envs))  # fmt: skip
 
-    env = make_env(cfg, batch_size=int(a.envs), seed=int(cfg.seed))  # resolves prerequisites
+    env = make_env(cfg, batch_size=int(a.envs), seed=int(cfg.seed))
+    device = device_of(cfg)
     policy, explore, loss, target, optim = make_parts(cfg, env)
-    buffer = make_buffer(cfg)
+    buffer = make_buffer(cfg, device)
     counters = Counters()
-    collector = make_collector(env, explore, cfg)  # resets env (draws from its generator)
+    collector = make_collector(env, explore, cfg, device)  # resets env (draws from its generator)
     if t.resume != "none":
         load_training(t.resume, cfg, policy, loss, target, optim, buffer, counters, env)
         print(f"comanip: resumed {t.resume} at {counters.episodes} episodes")
@@ -252,13 +279,12 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
             done = batch["next", "done"].squeeze(-1)
             finished = batch["next"][done]
             counters.episodes += len(finished)
-            for _ in range(len(finished)):
-                target.step()
             explore[1].eps.fill_(epsilon(cfg, counters.episodes))
             buffer.extend(batch.reshape(-1).select(*BUFFER_KEYS))
 
             tick = time.perf_counter()
-            losses, qs = gradient_steps(cfg, policy, loss, optim, buffer, counters)
+            losses, qs = gradient_steps(cfg, policy, loss, optim, buffer, counters,
+                                        (target, len(finished)))  # fmt: skip
             update_time += time.perf_counter() - tick
 
             row = progress_row(cfg, counters, float(explore[1].eps), env_time, update_time, losses,
@@ -301,25 +327,40 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
                   (wall, env_time, update_time))  # fmt: skip
 
 
-def gradient_steps(cfg, policy, loss, optim, buffer, counters) -> tuple[list[float], list[float]]:
+def gradient_steps(cfg, policy, loss, optim, buffer, counters,
+                   sync: tuple[HardUpdate, int]) -> tuple[list[float], list[float]]:  # fmt: skip
     """``agent.updates_per_batch`` DDQN updates once the buffer holds enough transitions;
-    the losses, and the Q value of the actions taken on the last sample."""
+    the losses, and the Q value of the actions taken on the last sample.
+
+    ``sync`` is the target updater and the batch's finished episodes: their target steps are
+    spread evenly over the updates, as if episodes and updates alternated (as in a sequential
+    trainer), so "sync every 30 episodes" keeps its meaning however many episodes a batch has
+    (all at once, a batch of 1024 episodes would sync once and not 34 times)."""
     a = cfg.agent
+    target, episodes = sync
     losses, qs = [], []
+    updates = int(a.updates_per_batch)
     if len(buffer) < max(int(a.warmup_frames), int(a.batch_size)):
+        for _ in range(episodes):  # no update to interleave with
+            target.step()
         return losses, qs
-    for _ in range(int(a.updates_per_batch)):
+    device = device_of(cfg)
+    params = list(loss.parameters())
+    for i in range(updates):
         sample = buffer.sample()
-        out = loss(sample)
-        optim.zero_grad()
-        out["loss"].backward()
-        torch.nn.utils.clip_grad_norm_(loss.parameters(), float(a.grad_clip))
+        with autocast(cfg, device):
+            out = loss(sample)
+        optim.zero_grad(set_to_none=True)
+        out["loss"].float().backward()
+        torch.nn.utils.clip_grad_norm_(params, float(a.grad_clip), foreach=True)
         optim.step()
+        for _ in range(episodes * (i + 1) // updates - episodes * i // updates):
+            target.step()
         counters.updates += 1
-        losses.append(float(out["loss"].detach()))
+        losses.append(out["loss"].detach())
     with torch.no_grad():
         qs.append(float(policy(sample.select("obs"))["chosen_action_value"].mean()))
-    return losses, qs
+    return [float(x) for x in torch.stack(losses).float().cpu()], qs
 
 
 def progress_row(cfg, counters, eps: float, env_time: float, update_time: float, losses, qs,
