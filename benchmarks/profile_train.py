@@ -23,6 +23,7 @@ import torch
 
 import comanip
 from comanip.stages.train import (
+    autocast,
     fit_obs_norm,
     make_buffer,
     make_collector,
@@ -112,13 +113,14 @@ def main() -> None:
         frames += batch.numel()
         for _ in range(int(a.updates_per_batch)):
             sample = buffer.sample()
-            with clock("update: forward (loss)"):
+            with clock("update: forward (loss)"), autocast(cfg, torch.device("cpu")):
                 out = loss(sample)
-            optim.zero_grad()
+            optim.zero_grad(set_to_none=True)
             with clock("update: backward"):
                 out["loss"].backward()
             with clock("update: optimizer"):
-                torch.nn.utils.clip_grad_norm_(loss.parameters(), float(a.grad_clip))
+                torch.nn.utils.clip_grad_norm_(list(loss.parameters()), float(a.grad_clip),
+                                               foreach=True)  # fmt: skip
                 optim.step()
             updates += 1
         batches += 1

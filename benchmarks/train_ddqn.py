@@ -1,15 +1,30 @@
-"""Thesis-scale DDQN training (21000 episodes, ID 6, the C-VAE person): wall time, env ticks
-per second and gradient updates per second.
+"""Thesis-scale DDQN training (21000 episodes, ID 6, the C-VAE person), today's path and the
+fast one side by side in one run: wall time, its simulation and update shares, rates.
 
-    python benchmarks/train_ddqn.py [overrides ...]      e.g. agent.episodes=2000
+    python benchmarks/train_ddqn.py                          # both paths, thesis scale
+    python benchmarks/train_ddqn.py --paths fast agent.episodes=2000
+    python benchmarks/train_ddqn.py --baseline-src /path/to/older/checkout
 
-Prerequisites (store, intent estimator, C-VAE, Pareto scalers) are resolved through the cache
-first and not timed; the run dir is a temporary folder. The numbers come from the run's own
+Paths (overrides on ``agent=ddqn id=6``):
+
+- ``before``: the settings the trainer had before the speed work: 128 episodes at once, 256
+  updates per batch, fp32 updates;
+- ``fast``: the defaults (bf16 updates, 1024 episodes at once with the updates per decision
+  kept).
+
+``--baseline-src`` also runs ``before`` in a subprocess on another checkout of the package
+(its code, these settings), so that the code's own changes are measured too. Prerequisites
+(store, intent estimator, C-VAE, Pareto scalers) are resolved through the cache first and not
+timed; each run's dir is a temporary folder and the numbers come from its
 ``train_metrics.json``.
 """
 
 from __future__ import annotations
 
+import argparse
+import json
+import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -18,29 +33,77 @@ from pathlib import Path
 import comanip
 from comanip.stages.train import run
 
+BASE = ["agent=ddqn", "id=6", "logger=none", "train.progress=false"]
+PATHS = {
+    "before": ["agent.envs=128", "agent.updates_per_batch=256", "agent.precision=fp32"],
+    "fast": [],
+}
+
+
+def train_once(overrides: list[str]) -> dict:
+    cfg = comanip.prepare(comanip.compose([*BASE, *overrides]))
+    with tempfile.TemporaryDirectory() as tmp:
+        return run(cfg, Path(tmp))
+
+
+def train_elsewhere(src: Path, overrides: list[str]) -> dict:
+    """The same training on the checkout at ``src`` (its package first on the path)."""
+    code = ("import json, sys, tempfile; from pathlib import Path; import comanip; "
+            "from comanip.stages.train import run; "
+            "cfg = comanip.prepare(comanip.compose(sys.argv[1:])); "
+            "d = tempfile.mkdtemp(); r = run(cfg, Path(d)); "
+            "print('RESULT ' + json.dumps({k: r[k] for k in ('episodes', 'wall_time_s', "
+            "'env_time_s', 'update_time_s', 'ticks_per_second', 'updates', "
+            "'updates_per_second', 'final_eval')}))")  # fmt: skip
+    env = dict(os.environ, PYTHONPATH=str(src))
+    out = subprocess.run([sys.executable, "-c", code, *BASE, *overrides], env=env, text=True,
+                         capture_output=True, cwd=src, check=True)  # fmt: skip
+    line = next(x for x in out.stdout.splitlines() if x.startswith("RESULT "))
+    return json.loads(line[len("RESULT "):])
+
 
 def main() -> None:
-    cfg = comanip.compose(["agent=ddqn", "id=6", "logger=none", *sys.argv[1:]])
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--paths", default="before,fast", help="comma-separated: before, fast")
+    parser.add_argument("--baseline-src", type=Path, default=None,
+                        help="a checkout of an earlier commit: run 'before' on its code too")
+    parser.add_argument("overrides", nargs="*", help="applied to every path")
+    args = parser.parse_args()
     start = time.perf_counter()
-    cfg = comanip.prepare(cfg)  # builds and caches whatever is missing
-    prerequisites = time.perf_counter() - start
-    with tempfile.TemporaryDirectory() as tmp:
-        result = run(cfg, Path(tmp))
+    comanip.prepare(comanip.compose([*BASE, *args.overrides]))  # builds what is missing
+    print(f"prerequisites (cached or built): {time.perf_counter() - start:.1f} s", flush=True)
+    results = {}
+    if args.baseline_src is not None:
+        results["before, earlier code"] = train_elsewhere(
+            args.baseline_src.resolve(), [*PATHS["before"], *args.overrides])
+    for name in args.paths.split(","):
+        results[name] = train_once([*PATHS[name], *args.overrides])
+        print(f"{name}: {results[name]['wall_time_s']:.0f} s", flush=True)
+    print_table(results)
+
+
+def print_table(results: dict[str, dict]) -> None:
+    names = list(results)
     rows = [
-        ("prerequisites (cached or built), s", f"{prerequisites:.1f}"),
-        ("episodes", f"{result['episodes']}"),
-        ("wall time, s", f"{result['wall_time_s']:.0f}"),
-        ("  of which simulating, s", f"{result['env_time_s']:.0f}"),
-        ("  of which gradient updates, s", f"{result['update_time_s']:.0f}"),
-        ("env ticks per second", f"{result['ticks_per_second']:.0f}"),
-        ("gradient updates", f"{result['updates']}"),
-        ("gradient updates per second", f"{result['updates_per_second']:.1f}"),
-    ]
-    print("\n| measure | value |\n|---|---:|")
-    for name, value in rows:
-        print(f"| {name} | {value} |")
-    final = result["final_eval"]
-    print(f"\nheld-out cost ddqn {final['ddqn']['cost']:.4f} vs ann {final['ann']['cost']:.4f}")
+        ("episodes", lambda r: f"{r['episodes']}"),
+        ("wall time, s", lambda r: f"{r['wall_time_s']:.0f}"),
+        ("  simulating, s", lambda r: f"{r['env_time_s']:.0f}"),
+        ("  gradient updates, s", lambda r: f"{r['update_time_s']:.0f}"),
+        ("env ticks per second", lambda r: f"{r['ticks_per_second']:,.0f}"),
+        ("gradient updates", lambda r: f"{r['updates']}"),
+        ("gradient updates per second", lambda r: f"{r['updates_per_second']:.1f}"),
+        ("held-out cost ddqn / ann", lambda r: f"{r['final_eval']['ddqn']['cost']:.4f} / "
+                                               f"{r['final_eval']['ann']['cost']:.4f}"),
+    ]  # fmt: skip
+    print("\n| measure | " + " | ".join(names) + " |")
+    print("|---|" + "---:|" * len(names))
+    for label, cell in rows:
+        print(f"| {label} | " + " | ".join(cell(results[n]) for n in names) + " |")
+    if "before" in results and "fast" in results:
+        b, f = results["before"], results["fast"]
+        print(f"\nfast vs before: wall {b['wall_time_s'] / f['wall_time_s']:.2f}x, simulation "
+              f"{b['env_time_s'] / f['env_time_s']:.2f}x, updates "
+              f"{b['update_time_s'] / f['update_time_s']:.2f}x")  # fmt: skip
 
 
 if __name__ == "__main__":

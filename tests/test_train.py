@@ -6,12 +6,14 @@ import json
 
 import pytest
 import torch
+from tensordict import TensorDict
 
 import comanip
-from comanip.agents.policies import make_policy
+from comanip.agents.policies import PRECISIONS, make_policy
 from comanip.artifacts.checkpoints import CheckpointError, load_checkpoint
 from comanip.config import ConfigError
-from comanip.stages.train import epsilon
+from comanip.sim.observation import obs_size
+from comanip.stages.train import Counters, epsilon, gradient_steps, make_buffer, make_parts
 from comanip.train import run
 
 TINY = [
@@ -72,9 +74,11 @@ def test_resume_gives_the_same_parameters_as_one_run(tiny, tmp_path):
     assert sb["counters"] == sc["counters"]
 
 
-def test_same_seed_trains_the_same_parameters_another_seed_differs(tiny, tmp_path):
+@pytest.mark.parametrize("precision", PRECISIONS)
+def test_same_seed_trains_the_same_parameters_another_seed_differs(tiny, tmp_path, precision):
     for name, seed in (("a", 0), ("b", 0), ("c", 1)):
-        run(tiny("agent.episodes=10", "train.eval_every=0", f"seed={seed}"), tmp_path / name)
+        run(tiny("agent.episodes=10", "train.eval_every=0", f"seed={seed}",
+                 f"agent.precision={precision}"), tmp_path / name)  # fmt: skip
     sa, sb, sc = (load_checkpoint(tmp_path / n / "checkpoints" / "final.pt", "agent")[0]
                   for n in "abc")  # fmt: skip
     weights = [k for k in sa if k.startswith("policy/")]
@@ -142,3 +146,67 @@ def test_an_agent_used_at_another_id_or_person_is_said_with_both(caplog):
     (record,) = caplog.records
     assert record.levelname == "WARNING"
     assert "trained at id=6, human=cvae; used here at id=4, human=parametric" in record.message
+
+
+def _filled_buffer(cfg, transitions: int = 256):
+    n_obs, gen = obs_size(cfg), torch.Generator().manual_seed(0)
+    batch = TensorDict({
+        "obs": torch.randn(transitions, n_obs, generator=gen),
+        "action": torch.randint(len(cfg.env.multipliers), (transitions,), generator=gen),
+        "next": {"obs": torch.randn(transitions, n_obs, generator=gen),
+                 "reward": -torch.rand(transitions, 1, generator=gen),
+                 "done": torch.zeros(transitions, 1, dtype=torch.bool),
+                 "terminated": torch.zeros(transitions, 1, dtype=torch.bool)},
+    }, batch_size=[transitions])  # fmt: skip
+    buffer = make_buffer(cfg)
+    buffer.extend(batch)
+    return buffer
+
+
+def test_a_batchs_target_syncs_are_spread_over_its_updates(tiny):
+    """10 finished episodes, 4 updates: the target steps after updates 1-4 are 2, 3, 2, 3
+    (as if episodes and updates alternated), not 10 before the first update."""
+    cfg = tiny("agent.updates_per_batch=4", "agent.warmup_frames=0")
+    policy, _, loss, _, optim = make_parts(cfg, None)
+    counters = Counters()
+    steps: list[int] = []
+
+    class Target:  # records after which update each step comes
+        def step(self):
+            steps.append(counters.updates)
+
+    gradient_steps(cfg, policy, loss, optim, _filled_buffer(cfg), counters, (Target(), 10))
+    assert [steps.count(u) for u in range(4)] == [2, 3, 2, 3]
+
+
+def test_bf16_updates_track_fp32_ones(tiny):
+    """The same buffer and samples: bf16's first losses within 2 % of fp32's (only the
+    matmuls' rounding differs), its Q values after 20 updates (lr 0.01: the paths drift
+    apart) within 10 % (the master weights, loss and optimizer are fp32 in both)."""
+    got = {}
+    for precision in PRECISIONS:
+        cfg = tiny("agent.updates_per_batch=20", "agent.warmup_frames=0",
+                   f"agent.precision={precision}", "agent.hidden=[64,64]")  # fmt: skip
+        torch.manual_seed(0)
+        policy, _, loss, target, optim = make_parts(cfg, None)
+        buffer = _filled_buffer(cfg)
+        torch.manual_seed(1)  # the same samples
+        got[precision] = gradient_steps(cfg, policy, loss, optim, buffer, Counters(), (target, 0))
+    (l32, q32), (l16, q16) = got["fp32"], got["bf16"]
+    assert l32 != l16  # bf16 ran
+    assert all(abs(a - b) <= 0.02 * abs(a) for a, b in zip(l32[:5], l16[:5], strict=True))
+    assert abs(q32[0] - q16[0]) <= 0.10 * abs(q32[0])
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the refusal without a GPU")
+def test_a_cuda_device_without_a_gpu_is_refused_naming_the_key(tiny, tmp_path):
+    with pytest.raises(ConfigError, match="agent.device.*no CUDA device"):
+        run(tiny("agent.device=cuda", "agent.episodes=4"), tmp_path)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_training_on_cuda_runs_and_evaluates_on_the_cpu(tiny, tmp_path):
+    result = run(tiny("agent.device=cuda", "agent.episodes=10", "train.eval_every=1"), tmp_path)
+    assert result["updates"] > 0
+    state, _ = load_checkpoint(tmp_path / "checkpoints" / "final.pt", "agent")
+    assert all(v.device.type == "cpu" for k, v in state.items() if k.startswith("policy/"))

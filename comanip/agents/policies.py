@@ -233,9 +233,11 @@ class DDQNAgentConfig(AgentSchema):
     eps_end: float = 0.1
     hidden: list[int] = field(default_factory=lambda: [200, 500, 200, 100])
     # how the batched collector realizes it (not in the thesis)
-    envs: int = 128  # episodes simulated at once
+    # 1024 at once: the batched tick's Python overhead is spread over 8x the episodes of 128
+    envs: int = 1024  # episodes simulated at once
     steps_per_batch: int = 0  # decisions per slot per collector batch; 0: the longest episode
-    updates_per_batch: int = 256  # gradient steps after each collector batch
+    # 1024 per batch of 1024 x 47 decisions: 0.021 updates per decision (docs/performance.md)
+    updates_per_batch: int = 1024  # gradient steps after each collector batch
     warmup_frames: int = 2048  # transitions in the buffer before the first update
     grad_clip: float = 10.0  # max gradient norm
     # the Q-network's forward and backward in the update: bf16 autocast (AMX/AVX-512 on a
