@@ -161,8 +161,9 @@ def _child(request: dict) -> None:
     try:
         atexit._run_exitfuncs()
     finally:
-        sys.stdout.flush()
-        sys.stderr.flush()
+        for stream in (sys.stdout, sys.stderr):
+            if not stream.closed:  # a command may close its own stdout (json.tool does)
+                stream.flush()
         os._exit(code)
 
 
