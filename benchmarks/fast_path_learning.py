@@ -85,12 +85,18 @@ def draw(results: dict, seeds: list[int]) -> None:
             x, q = q_curve(p, s)
             left.plot(x, q, color=COLORS.get(p), alpha=0.8, lw=1,
                       label=p if s == seeds[0] else None)  # fmt: skip
-        costs = [results[p][s]["final_eval"]["ddqn"]["cost"] for s in seeds]
-        right.scatter(seeds, costs, color=COLORS.get(p), label=p)
+        for s in seeds:  # filled: the agent parks (success >= 0.95); hollow: it does not
+            final = results[p][s]["final_eval"]["ddqn"]
+            parks = final["success"] >= 0.95
+            right.scatter([s], [final["cost"]], s=60, edgecolors=COLORS.get(p),
+                          facecolors=COLORS.get(p) if parks else "none",
+                          label=p if s == seeds[0] else None)  # fmt: skip
+            right.annotate(f"{final['success']:.2f}", (s, final["cost"]), xytext=(6, -3),
+                           textcoords="offset points", fontsize=8)  # fmt: skip
     left.set(title="Q value of the taken actions during training", xlabel="episodes",
              ylabel="mean Q (last sample of each batch)")  # fmt: skip
-    right.set(title="final held-out cost per training seed", xlabel="seed",
-              ylabel="cost (ddqn)", xticks=seeds)  # fmt: skip
+    right.set(title="final held-out cost per seed (label: success; hollow: does not park)",
+              xlabel="training seed", ylabel="cost (ddqn, chunk mean)", xticks=seeds)  # fmt: skip
     left.legend()
     right.legend()
     fig.tight_layout()
