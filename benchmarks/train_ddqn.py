@@ -7,10 +7,10 @@ fast one side by side in one run: wall time, its simulation and update shares, r
 
 Paths (overrides on ``agent=ddqn id=6``):
 
-- ``before``: the settings the trainer had before the speed work: 128 episodes at once, 256
-  updates per batch, fp32 updates;
-- ``fast``: the defaults (bf16 updates, 1024 episodes at once with the updates per decision
-  kept).
+- ``before``: the defaults (the settings from before the speed work): 128 episodes at once,
+  256 updates per batch, fp32 updates;
+- ``fast``: ``experiment=fast_training``: bf16 updates, 1024 episodes at once, 1024 updates
+  per batch (half the updates per decision).
 
 ``--baseline-src`` also runs ``before`` in a subprocess on another checkout of the package
 (its code, these settings), so that the code's own changes are measured too. Prerequisites
@@ -36,7 +36,7 @@ from comanip.stages.train import run
 BASE = ["agent=ddqn", "id=6", "logger=none", "train.progress=false"]
 PATHS = {
     "before": ["agent.envs=128", "agent.updates_per_batch=256", "agent.precision=fp32"],
-    "fast": [],
+    "fast": ["experiment=fast_training"],
 }
 
 

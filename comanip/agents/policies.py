@@ -233,16 +233,14 @@ class DDQNAgentConfig(AgentSchema):
     eps_end: float = 0.1
     hidden: list[int] = field(default_factory=lambda: [200, 500, 200, 100])
     # how the batched collector realizes it (not in the thesis)
-    # 1024 at once: the batched tick's Python overhead is spread over 8x the episodes of 128
-    envs: int = 1024  # episodes simulated at once
+    envs: int = 128  # episodes simulated at once (experiment=fast_training: 1024)
     steps_per_batch: int = 0  # decisions per slot per collector batch; 0: the longest episode
-    # 1024 per batch of 1024 x 47 decisions: 0.021 updates per decision (docs/performance.md)
-    updates_per_batch: int = 1024  # gradient steps after each collector batch
+    updates_per_batch: int = 256  # gradient steps after each collector batch
     warmup_frames: int = 2048  # transitions in the buffer before the first update
     grad_clip: float = 10.0  # max gradient norm
-    # the Q-network's forward and backward in the update: bf16 autocast (AMX/AVX-512 on a
-    # recent CPU; fp32 master weights, loss and optimizer) or plain fp32
-    precision: str = "bf16"
+    # the Q-network's forward and backward in the update: fp32, or bf16 autocast (AMX/AVX-512
+    # on a recent CPU; fp32 master weights, loss and optimizer; experiment=fast_training)
+    precision: str = "fp32"
     device: str = "cpu"  # the networks' and updates' device ("cuda" where one exists)
 
     def validate(self) -> None:
