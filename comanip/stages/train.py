@@ -344,8 +344,8 @@ def gradient_steps(cfg, policy, loss, optim, buffer, counters,
         for _ in range(episodes):  # no update to interleave with
             target.step()
         return losses, qs
-    device = device_of(cfg)
     params = list(loss.parameters())
+    device = params[0].device  # where make_parts put the networks (checked there, once)
     for i in range(updates):
         sample = buffer.sample()
         with autocast(cfg, device):
