@@ -223,6 +223,10 @@ class RewardConfig:
     scalers: str = field(default="auto", metadata=NOT_IN_KEY)
     effort_scale: float = 2.0  # J (N m) per chunk mapped to 1, only with scalers=none
     jerk_scale: float = 1.0  # (m/s^3)^2 s per chunk mapped to 1, only with scalers=none
+    # what P and J of a chunk are (the thesis' "cumulative sum of human effort and jerk after
+    # every 40-time steps" reads both ways): the chunk's own (chunk) or the sums since the
+    # episode's start (running); each with scalers fitted on the same kind of values
+    accumulate: str = "chunk"
     time_cost: float = 0.0  # not in the thesis: added to every chunk before the episode ends,
     # in the reward only (the reported cost stays the thesis'). 0: the thesis' reward, which
     # does not mind a cart that is never parked (see README, "Layer two")
@@ -238,26 +242,46 @@ class RewardConfig:
         require(bool(self.scalers), "scalers", "auto, none or the path of a pareto.json")
         require_positive(self, "effort_scale", "jerk_scale")
         require(self.time_cost >= 0, "time_cost", f"must be >= 0, got {self.time_cost}")
+        require(self.accumulate in ("chunk", "running"), "accumulate",
+                f"chunk or running, got '{self.accumulate}'")  # fmt: skip
 
 
 # --------------------------------------------------------------------------- train
 @dataclass
 class TrainConfig:
-    """The training loop around the agent (``python -m comanip.train``)."""
+    """The training loop around the agent (``python -m comanip.train``). Its selection fields
+    shape the trained agent's ``best.pt`` and are in the agent's cache key."""
 
-    resume: str = "none"  # a checkpoint of an earlier run (checkpoints/last.pt) to continue
-    checkpoint_every: int = 50  # collector batches between periodic checkpoints; 0 = final only
-    eval_every: int = 50  # collector batches between greedy evaluations; 0 = final only
-    eval_episodes: int = 64  # during training
+    resume: str = field(default="none", metadata=NOT_IN_KEY)  # checkpoints/last.pt to continue
+    # collector batches between periodic checkpoints; 0 = final only
+    checkpoint_every: int = field(default=50, metadata=NOT_IN_KEY)
+    # training episodes between greedy validation evaluations (at the batch that crosses each
+    # multiple); 0 = only the final policy is evaluated. Every evaluation is a candidate for
+    # best.pt, the final policy included
+    eval_every: int = 1000
+    eval_episodes: int = 100  # validation episodes per evaluation
+    # whom the validation evaluates: "panel", synthetic people of panel.seed + validation_offset
+    # (neither the training panel nor the held-out test panel, fidelity.heldout_offset);
+    # "train", the training person itself (on the validation seeds)
+    validation: str = "panel"
+    validation_offset: int = 200
+    # best.pt: the lowest cost_trial among evaluations that park in >= this fraction (if none
+    # does: the highest success, then the lowest cost)
+    min_success: float = 0.95
     final_eval_episodes: int = 256  # the final comparison against agent=ann
-    eval_seed_offset: int = 10000  # evaluation seeds = seed + this (never used in training)
-    progress: bool = True
+    eval_seed_offset: int = 10000  # validation seeds = seed + this (never used in training)
+    progress: bool = field(default=True, metadata=NOT_IN_KEY)
 
     def validate(self) -> None:
         require(bool(self.resume), "resume", "a checkpoint path or 'none'")
         require(self.checkpoint_every >= 0, "checkpoint_every", "must be >= 0")
-        require(self.eval_every >= 0, "eval_every", "must be >= 0")
+        require(self.eval_every >= 0, "eval_every", "must be >= 0 (training episodes)")
         require_positive(self, "eval_episodes", "final_eval_episodes")
+        require(self.validation in ("panel", "train"), "validation",
+                f"panel or train, got '{self.validation}'")  # fmt: skip
+        require(self.validation_offset != 0, "validation_offset",
+                "must not be 0 (that is the training panel)")  # fmt: skip
+        require(0.0 <= self.min_success <= 1.0, "min_success", "must be in [0, 1]")
 
 
 # --------------------------------------------------------------------------- safety
@@ -315,12 +339,16 @@ class EvalConfig:
     ids: list[int] = field(default_factory=list)
     humans: list[str] = field(default_factory=list)  # cvae | parametric | heldout
     fault_levels: list[float] = field(default_factory=list)  # scales the faults preset
-    train_seeds: list[int] = field(default_factory=lambda: [0, 1, 2])  # ddqn, one agent each
+    train_seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])  # ddqn, one agent each
     seed_offset: int = 20000  # a grid evaluates on seeds seed + this (never seen in training)
     bootstrap: int = 2000  # resamples for the intervals of a grid
+    # the grid's missing agents are trained first, this many at a time (each in its own process
+    # with cores / train_jobs torch threads); 1: one after another, in this process
+    train_jobs: int = 1
 
     def validate(self) -> None:
         require(self.episodes >= 1, "episodes", f"must be >= 1, got {self.episodes}")
+        require(self.train_jobs >= 1, "train_jobs", f"must be >= 1, got {self.train_jobs}")
         require(self.batch >= 1, "batch", "must be >= 1")
         require(0 < self.confidence < 1, "confidence", "must be in (0, 1)")
         for c in self.controllers:

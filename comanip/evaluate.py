@@ -41,6 +41,7 @@ def run(cfg: DictConfig, run_dir: Path) -> list[dict]:
 
 
 def run_comparison(cfg: DictConfig, run_dir: Path) -> list[dict]:
+    from comanip.evaluation.claims import summarize
     from comanip.evaluation.comparison import run_grid, write_grid
     from comanip.loggers import close_logger, log_rows, make_logger
 
@@ -49,14 +50,15 @@ def run_comparison(cfg: DictConfig, run_dir: Path) -> list[dict]:
     logger = make_logger(cfg, run_dir, exp_name="evaluate_grid")
     log_rows(logger, "eval", out["rows"])
     close_logger(logger)
-    cols = ("cost", "effort", "jerk", "success_rate")
+    cols = ("cost_trial", "cost_chunk", "effort", "jerk", "success_rate")
     for r in out["rows"]:
         print(
             f"{r['controller']:<10} {r['human']:<10} ID {r['id']} faults {r['fault_level']:<4} "
             f"seed {r['train_seed'] or '-':<4} " + "  ".join(f"{k} {r[k]:.4g}" for k in cols)
         )
-    for c in out["claims"]:
-        print(f"{c['verdict']}: {c['human']}, ID {c['id']}: {c['claim']} ({c['detail']})")
+    for c in summarize(out["claims"]):  # claims.json and report.md have every comparison
+        print(f"{c['person']}, ID {c['id']}: {c['claim']}: {c['reproduced_rows']} of {c['rows']} "
+              f"comparisons reproduced ({', '.join(c['verdicts'])})")  # fmt: skip
     log.info("wrote %s", run_dir / "report.md")
     return out["rows"]
 

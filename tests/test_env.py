@@ -147,6 +147,33 @@ def test_time_cost_charges_every_chunk_before_the_end_and_leaves_the_cost_alone(
     assert torch.allclose(end1["episode_return"], r1.sum(0), atol=1e-4)
 
 
+def test_running_reward_charges_the_sums_since_the_start():
+    """reward.accumulate=running: each chunk's cost is of the effort and jerk accumulated
+    since the episode's start (fixed scales here, so the values can be checked by hand)."""
+
+    def run(*extra):
+        cfg = comanip.compose(["agent=fixed_nom", "id=4", "reward.scalers=none", "reward.w=0.6",
+                               *extra])  # fmt: skip
+        env = comanip.make_env(cfg, batch_size=2, seed=5)
+        td, out = env.reset(), []
+        for _ in range(4):
+            td = env.step(act(td, 2))["next"]
+            out.append((td["reward"][:, 0].clone(), env.sim["effort"].clone(),
+                        env.sim["jerk"].clone()))  # fmt: skip
+        return out, cfg
+
+    chunk, _ = run()
+    running, cfg = run("reward.accumulate=running")
+    for (_, P, J), (r_r, P2, J2) in zip(chunk, running, strict=True):
+        assert torch.equal(P, P2) and torch.equal(J, J2)  # the same episodes
+        want = -(0.6 * P / cfg.reward.effort_scale + 0.4 * J / cfg.reward.jerk_scale)
+        assert torch.allclose(r_r, want, rtol=1e-5)
+    (r1, P1, J1), (r2, P2, J2) = chunk[:2]
+    # the chunk reading charges only the second chunk's own increments
+    want = -(0.6 * (P2 - P1) / cfg.reward.effort_scale + 0.4 * (J2 - J1) / cfg.reward.jerk_scale)
+    assert torch.allclose(r2, want, rtol=1e-4, atol=1e-7)
+
+
 # ------------------------------------------------------------------ as TorchRL users expect
 def test_make_env_without_a_batch_size_is_a_single_env_for_torchrls_recipes():
     """batch_size=[]: ObservationNorm.init_stats and a Collector with the sota spec run as

@@ -89,3 +89,39 @@ def test_bad_value_on_the_command_line_names_the_key(tmp_path):
     assert not (tmp_path / "outputs").exists() or not list(
         (tmp_path / "outputs").rglob("metrics.json")
     )
+
+
+def test_cost_trial_of_a_recorded_trace_equals_a_hand_computation():
+    """The primary cost from the trial's samples alone: P = sum |F_h v| dt, J = sum of the
+    squared second difference of the 10 Hz low-passed v, each through the Pareto analysis'
+    trial scalers (min-max, quantile), then w P_s + (1 - w) J_s."""
+    import math
+
+    from comanip.episodes.rollout import measure
+
+    cfg = comanip.prepare(comanip.compose(["agent=fixed_nom", "human=parametric", "id=6"]))
+    eps = run_episodes(cfg, 2, seed=3)
+    got = measure(cfg, eps)
+    pareto = json.loads(Path(cfg.reward.scalers).read_text())["trial_scalers"]
+    dt, w = float(cfg.plant.dt), float(cfg.reward.w)
+    wc = 2 * math.pi * float(cfg.env.jerk_cutoff)
+    alpha = dt * wc / (1 + dt * wc)
+    for i, m in enumerate(got):
+        v, F = eps.trace(i, "v").astype(float), eps.trace(i, "F_h").astype(float)
+        P = sum(abs(f * u) for f, u in zip(F, v, strict=True)) * dt
+        vf, prev = [], 0.0
+        for u in v:
+            prev += alpha * (u - prev)
+            vf.append(prev)
+        padded = [0.0, 0.0, *vf]
+        J = sum(((padded[k + 2] - 2 * padded[k + 1] + padded[k]) / dt**2) ** 2 * dt
+                for k in range(len(vf)))  # fmt: skip
+        P_s = min(max((P - pareto["effort_min"]) / (pareto["effort_max"] - pareto["effort_min"]),
+                      0.0), 1.0)  # fmt: skip
+        q = pareto["jerk_quantiles"]
+        J_s = float(np.interp(J, q, np.linspace(0, 1, len(q))))
+        assert m["effort"] == pytest.approx(P, rel=1e-9) and m["jerk"] == pytest.approx(J, rel=1e-6)
+        assert m["effort_scaled"] == pytest.approx(P_s, rel=1e-9)
+        assert m["jerk_scaled"] == pytest.approx(J_s, rel=1e-6)
+        assert m["cost_trial"] == pytest.approx(w * P_s + (1 - w) * J_s, rel=1e-6)
+        assert m["cost_trial"] != pytest.approx(m["cost_chunk"], rel=1e-3)  # another reading

@@ -39,4 +39,5 @@ def test_an_evaluation_logs_one_table_per_run_with_the_csv_logger(tmp_path):
     files = [p for p in (tmp_path / "run" / "logs").rglob("*") if p.is_file()]
     assert [p.name for p in files] == ["eval.csv"], files
     header, row = files[0].read_text().splitlines()
-    assert "cost" in header.split(",") and row.startswith("fixed_nom,parametric,4")
+    assert {"cost_trial", "cost_chunk"} <= set(header.split(","))
+    assert row.startswith("fixed_nom,parametric,4")

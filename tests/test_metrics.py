@@ -57,6 +57,20 @@ def test_episode_metrics_on_a_handmade_trial():
     assert m["v_ave"] == pytest.approx(0.2)
     assert m["overshoot"] == 0.0
     assert m["effort"] == pytest.approx(20 * 0.2 * 200 * dt)
+    assert m["time_to_zone"] == m["movement_time"]
+    # parked: the 50th tick in the zone completes the hold, counted from the onset (tick 10)
+    assert m["completion_time"] == pytest.approx((t_reach + 50 - 10) * dt)
+
+
+def test_an_unparked_trial_completes_at_the_time_limit():
+    dt, D, W = 0.01, 0.4, 0.02
+    # reaches the zone and leaves it again before the hold is complete
+    x = np.concatenate([np.linspace(0.0, 0.4, 100), np.full(20, 0.4), np.full(80, 0.45)])
+    v = np.gradient(x, dt)
+    m = episode_metrics(x, v, np.ones_like(x), D=D, W=W, dt=dt, hold_ticks=50, jerk_cutoff=10.0,
+                        time_limit=15.0)  # fmt: skip
+    assert m["success"] == 0.0 and m["completion_time"] == 15.0
+    assert 0.5 < m["time_to_zone"] < 1.0  # it did get there
 
 
 def test_overshoot_and_failure():

@@ -61,6 +61,14 @@ def test_pareto_command_writes_scalers_front_and_w(store, tmp_path):
     assert saved["winners_on_front"] == best
     pts = np.array(saved["points"])
     assert pts.min() >= 0.0 and pts.max() <= 1.0
+    assert (tmp_path / "fig4_6_pareto_trial.png").stat().st_size > 10_000
+    chunk, running, trial = (Scalers.from_dict(saved[k]) for k in
+                             ("scalers", "running_scalers", "trial_scalers"))  # fmt: skip
+    # a trial's running sum ends at its total: the largest running sum is the largest trial's
+    assert running.effort_max == pytest.approx(trial.effort_max)
+    assert running.jerk_quantiles[-1] == pytest.approx(trial.jerk_quantiles[-1])
+    assert trial.effort_max > chunk.effort_max  # a trial holds many chunks
+    assert saved["trial"]["groups"] == 12 and 0.0 <= saved["trial"]["w"] <= 1.0
     # the front is non-dominated: no trial beats a front trial on both coordinates
     pos = {t: k for k, t in enumerate(saved["trials"])}
     for t in saved["front"]:

@@ -31,15 +31,16 @@ def test_report_of_an_evaluate_sweep(tmp_path):
           f"hydra.sweep.dir={sweep}"])  # fmt: skip
     out = _run(["comanip.report", f"sweep_dir={sweep}", f"hydra.run.dir={out_dir}"])
     header = _table(out.stdout)
-    assert header.startswith("| agent | controller | human | id | success_rate | cost |"), header
+    assert header.startswith("| agent | controller | human | id | success_rate | cost_trial | "
+                             "cost_chunk |"), header  # fmt: skip
     assert "_ci95" not in header and "run" not in header.split(" | ")  # the primary ones only
     assert f"report: wrote {out_dir}: fig_sweep.png, sweep.csv, sweep.md" in out.stdout
     (axes,) = labels_of(out_dir / "fig_sweep.png")
-    assert axes["xlabel"] == "cost w P + (1 - w) J (scaled), 95 % interval"
+    assert axes["xlabel"] == "cost w P + (1 - w) J (trial), 95 % interval"
     assert axes["ylabel"] == "agent"
     every = _run(["comanip.report", f"sweep_dir={sweep}", "report_all=true",
                   f"hydra.run.dir={tmp_path / 'all'}"])  # fmt: skip
-    assert "cost_ci95" in _table(every.stdout)
+    assert "cost_trial_ci95" in _table(every.stdout)
 
 
 def test_report_of_a_train_sweep_over_w(tmp_path, intent_checkpoint):
@@ -49,7 +50,8 @@ def test_report_of_a_train_sweep_over_w(tmp_path, intent_checkpoint):
           f"hydra.sweep.dir={sweep}"])  # fmt: skip
     out = _run(["comanip.report", f"sweep_dir={sweep}", f"hydra.run.dir={out_dir}"])
     header = _table(out.stdout)
-    assert header.startswith("| reward.w | episodes | cost_ddqn | cost_ann | cost_diff |"), header
+    assert header.startswith("| reward.w | episodes | cost_ddqn | success_ddqn | cost_ann | "
+                             "cost_diff |"), header  # fmt: skip
     (axes,) = labels_of(out_dir / "fig_sweep.png")
     assert axes == {"title": "2 rows of the sweep", "xlabel": "reward.w",
-                    "ylabel": "held-out cost (scaled)"}  # fmt: skip
+                    "ylabel": "held-out cost_trial"}  # fmt: skip

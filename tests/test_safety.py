@@ -109,7 +109,7 @@ def test_adaptive_controllers_still_park_under_moderate_faults(agent):
     arts = artifacts(cfg)
     cell = cell_config(cfg, arts, agent, "heldout", 4, 1.0, 0)
     if agent == "ddqn":
-        cell.agent.checkpoint = str(resolve_agent_checkpoint(training_config(cell, arts, 0)))
+        cell.agent.checkpoint = str(resolve_agent_checkpoint(training_config(cfg, arts, 4, 0)))
     per = measure(cell, run_episodes(cell, 60, seed=20000, policy=make_policy(cell)))
     assert np.mean([e["success"] for e in per]) >= 0.9
     assert sum(e["shield_faults"] for e in per) == 0  # noise, not out-of-range values

@@ -13,7 +13,17 @@ from comanip.agents.policies import PRECISIONS, make_policy
 from comanip.artifacts.checkpoints import CheckpointError, load_checkpoint
 from comanip.config import ConfigError
 from comanip.sim.observation import obs_size
-from comanip.stages.train import Counters, epsilon, gradient_steps, make_buffer, make_parts
+from comanip.stages.train import (
+    Counters,
+    Selection,
+    crossed,
+    epsilon,
+    gradient_steps,
+    make_buffer,
+    make_parts,
+    rank,
+    validation_config,
+)
 from comanip.train import run
 
 TINY = [
@@ -33,18 +43,27 @@ def tiny(intent_checkpoint):
 
 
 def test_tiny_training_run_writes_everything_and_evaluates(tiny, tmp_path):
-    cfg = tiny("agent.episodes=10", "train.eval_every=1", "train.checkpoint_every=1")
+    cfg = tiny("agent.episodes=30", "train.eval_every=5", "train.checkpoint_every=1")
     result = run(cfg, tmp_path)
-    assert result["episodes"] >= 10 and result["updates"] > 0
+    assert result["episodes"] >= 30 and result["updates"] > 0
     metrics = json.loads((tmp_path / "train_metrics.json").read_text())
     assert metrics["episodes"] == result["episodes"]
     final = metrics["final_eval"]
     assert final["ddqn"]["episodes"] == final["ann"]["episodes"] == 4
-    assert 0.0 <= final["ddqn"]["cost"] <= 1.0
+    assert 0.0 <= final["ddqn"]["cost_trial"] <= 1.0
     logs = tmp_path / "logs"
     for name in ("train/loss", "train/epsilon", "train/episode_return", "train/q_value",
-                 "train/ticks_per_second", "eval/cost"):  # fmt: skip
+                 "train/ticks_per_second", "eval/cost_trial", "eval/success"):  # fmt: skip
         assert list(logs.rglob(f"{name}.csv")), name
+    # validation during training (every 5 episodes, and the final policy): best.pt is the best
+    sel = metrics["selection"]
+    curve = sel["curve"]
+    assert len(curve) == result["batches"] >= 2  # each batch finishes more than 5 episodes
+    assert curve[-1]["episodes_trained"] == result["episodes"]
+    assert sel["best"] == min(curve, key=lambda r: rank(r, cfg.train.min_success))
+    _, best = load_checkpoint(tmp_path / "checkpoints" / "best.pt", "agent")
+    assert best["selected"] == sel["best"]
+    assert len((tmp_path / "validation.csv").read_text().splitlines()) == len(curve) + 1
     state, manifest = load_checkpoint(tmp_path / "checkpoints" / "final.pt", "agent")
     assert manifest["config"]["hidden"] == [16, 16] and "optimizer" in state
     # the target network reads observations through the same fitted normalizer
@@ -86,6 +105,53 @@ def test_same_seed_trains_the_same_parameters_another_seed_differs(tiny, tmp_pat
     assert any(not torch.equal(sa[k], sc[k]) for k in weights)
     ma, mb = (json.loads((tmp_path / n / "train_metrics.json").read_text()) for n in "ab")
     assert ma["final_eval"] == mb["final_eval"]
+
+
+def test_selection_prefers_a_policy_that_parks_then_the_lowest_cost():
+    parks = {"success": 0.96, "cost_trial": 0.30}
+    cheaper = {"success": 0.90, "cost_trial": 0.10}
+    best = Selection(curve=[])
+    assert best.offer(cheaper, 0.95) and best.offer(parks, 0.95)  # parking wins over cost
+    assert not best.offer({"success": 0.93, "cost_trial": 0.05}, 0.95)
+    assert best.offer({"success": 1.0, "cost_trial": 0.29}, 0.95)
+    assert len(best.curve) == 4 and best.best["cost_trial"] == 0.29
+    # if nothing parks often enough: the highest success, then the lowest cost
+    none = Selection(curve=[])
+    for r in (cheaper, {"success": 0.90, "cost_trial": 0.08}, {"success": 0.5, "cost_trial": 0.0}):
+        none.offer(r, 0.95)
+    assert none.best == {"success": 0.90, "cost_trial": 0.08}
+
+
+def test_validation_is_on_people_that_neither_train_nor_test(tiny):
+    assert [crossed(1000, a, b) for a, b in ((0, 999), (999, 1000), (1500, 3100))] == [
+        False, True, True]  # fmt: skip
+    assert not crossed(0, 0, 5000)
+    cfg = comanip.compose(["human=cvae", "panel.seed=3"])
+    val = validation_config(cfg)
+    assert val.human.kind == "parametric" and val.panel.seed == 3 + cfg.train.validation_offset
+    assert val.panel.seed not in (3, 3 + cfg.fidelity.heldout_offset)
+    same = validation_config(comanip.compose(["human=cvae", "train.validation=train"]))
+    assert same.human.kind == "cvae" and same.panel.seed == 0
+    with pytest.raises(ConfigError, match="held-out test panel"):
+        run(tiny("train.validation_offset=100"), "unused")
+
+
+def test_agent_auto_takes_the_selected_or_the_final_policy(tiny):
+    from comanip.stages.resolve import prepare, resolve_agent_checkpoint
+
+    cfg = prepare(tiny("agent.episodes=8", "agent.checkpoint=auto", "seed=7"), skip=("agent",))
+    best = resolve_agent_checkpoint(cfg, say=lambda _: None)
+    final = resolve_agent_checkpoint(derive_select(cfg, "final"), say=lambda _: None)
+    assert best.name == "best.pt" and final == best.with_name("final.pt")
+    assert best.is_file() and final.is_file()
+    policy = make_policy(derive_select(cfg, "best", str(best)))
+    assert policy is not None
+
+
+def derive_select(cfg, select, checkpoint="auto"):
+    out = cfg.copy()
+    out.agent.select, out.agent.checkpoint = select, checkpoint
+    return out
 
 
 def test_epsilon_decays_per_episode_to_its_floor(tiny):

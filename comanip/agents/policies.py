@@ -94,6 +94,7 @@ def make_policy(cfg: DictConfig) -> TensorDictModuleBase:
 
 # --------------------------------------------------------------------------- DDQN
 PRECISIONS = ("fp32", "bf16")  # of the DDQN update's forward and backward
+SELECT = ("best", "final")  # the checkpoint of a cached training that agent.checkpoint=auto uses
 POLICY_KEYS = ("hidden",)  # the agent settings that decide the network's shape
 
 
@@ -220,8 +221,12 @@ class DDQNAgentConfig(AgentSchema):
     """
 
     kind: str = "ddqn"
-    # a trained agent (train's checkpoints/final.pt) for evaluate
+    # a trained agent (a training run's checkpoints/best.pt or final.pt) for evaluate; auto:
+    # the cache's agent for this setup (trained on demand), its checkpoint chosen by select
     checkpoint: str = field(default="none", metadata=NOT_IN_KEY)
+    # which policy of a cached training: best (best.pt, picked on the validation people: the
+    # lowest cost_trial among evaluations that park, see train.min_success) or final
+    select: str = field(default="best", metadata=NOT_IN_KEY)
     episodes: int = 21000
     batch_size: int = 512
     memory: int = 50000  # replay buffer, transitions
@@ -259,13 +264,15 @@ class DDQNAgentConfig(AgentSchema):
         require(self.device == "cpu" or self.device.startswith("cuda"), "device",
                 f"'cpu' or 'cuda[:k]', got '{self.device}'")  # fmt: skip
         require(self.batch_size <= self.memory, "batch_size", "must be <= memory")
+        require(self.select in SELECT, "select", f"one of {', '.join(SELECT)}, got "
+                f"'{self.select}'")  # fmt: skip
 
     def build(self, cfg: DictConfig) -> TensorDictSequential:
         """The trained agent's greedy policy from ``agent.checkpoint`` (resolved at the top)."""
         if self.checkpoint in ("none", ""):
             raise CheckpointError(
                 "agent=ddqn needs a trained agent to evaluate: agent.checkpoint=PATH "
-                "(a run's checkpoints/final.pt from python -m comanip.train agent=ddqn), or "
+                "(a run's checkpoints/best.pt from python -m comanip.train agent=ddqn), or "
                 "agent.checkpoint=auto to train one into the cache"
             )
         return load_ddqn_policy(resolved(self.checkpoint, "agent.checkpoint"), cfg)

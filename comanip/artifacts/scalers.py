@@ -1,4 +1,6 @@
-"""The reward a config describes, its scalers read from a resolved pareto.json."""
+"""The reward a config describes, its scalers read from a resolved pareto.json: the chunk or
+running scalers for the agent's reward (``reward.accumulate``), the trial scalers for the
+evaluation's primary cost."""
 
 from __future__ import annotations
 
@@ -12,25 +14,33 @@ from comanip.artifacts.checkpoints import resolved
 from comanip.artifacts.store import DataError
 from comanip.sim.reward import Reward, Scalers
 
+LEVELS = {"chunk": "scalers", "running": "running_scalers", "trial": "trial_scalers"}
+
 
 @lru_cache(maxsize=16)
 def _read(path: str, mtime: float) -> dict:
     try:
         result = json.loads(Path(path).read_text())
-        return {"scalers": Scalers.from_dict(result["scalers"]), "w": float(result["w"])}
+        found = {level: Scalers.from_dict(result[key]) for level, key in LEVELS.items()}
+        return {**found, "w": float(result["w"])}
     except (ValueError, KeyError, TypeError) as err:
-        raise DataError(f"reward.scalers: {path} is not a pareto.json ({err})") from None
+        raise DataError(f"reward.scalers: {path} is not a pareto.json of this version ({err}); "
+                        "reward.scalers=auto refits it") from None  # fmt: skip
 
 
-def make_reward(cfg: DictConfig) -> Reward:
-    """The reward ``cfg.reward`` describes; ``reward.scalers`` must be resolved (a path)."""
+def make_reward(cfg: DictConfig, level: str | None = None) -> Reward:
+    """The reward ``cfg.reward`` describes, with the scalers of ``level`` (chunk, running or
+    trial; default ``reward.accumulate``: the agent's); ``reward.scalers`` must be resolved
+    (a path). With ``reward.scalers=none`` every level divides by the fixed scales."""
     r = cfg.reward
+    accumulate = str(r.accumulate) if level is None else level
+    running = accumulate == "running"
     if r.scalers == "none":
         return Reward(float(r.w), None, float(r.effort_scale), float(r.jerk_scale),
-                      float(r.time_cost))  # fmt: skip
+                      float(r.time_cost), running)  # fmt: skip
     path = resolved(r.scalers, "reward.scalers")
     if not path.is_file():
         raise DataError(f"reward.scalers: no Pareto analysis at {path}")
     found = _read(str(path), path.stat().st_mtime)
     w = found["w"] if r.w == "auto" else float(r.w)
-    return Reward(w, found["scalers"], time_cost=float(r.time_cost))
+    return Reward(w, found[accumulate], time_cost=float(r.time_cost), running=running)

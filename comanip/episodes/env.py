@@ -15,7 +15,8 @@ at once. Each tick:
 
 The agent observes the last ``env.obs_ticks`` ticks of (v, F_h, G_H, K_HII), picks a multiplier
 index and is rewarded -(w P_s + (1 - w) J_s) over the chunk, P_s and J_s the chunk's effort and
-jerk through the Pareto scalers (:func:`comanip.pareto.make_reward`), minus ``reward.time_cost``
+jerk (or, with ``reward.accumulate=running``, the sums since the episode's start) through the
+Pareto scalers (:func:`comanip.artifacts.scalers.make_reward`), minus ``reward.time_cost``
 per chunk (0, the thesis, by default). Per episode the env also
 reports the means of P_s and J_s over its chunks and their cost (``episode_*``). Episodes
 that end mid-chunk stop counting (their state keeps evolving but nothing of it is recorded or
@@ -252,7 +253,10 @@ class CoManipEnv(EnvBase):
             self.chunk[:, j, 3] = sim["K_HII"]
         sim["effort"] += P
         sim["jerk"] += J
-        Ps, Js = self.reward.scaled(P, J)
+        if self.reward.running:  # the sums since the episode's start, not the chunk's own
+            Ps, Js = self.reward.scaled(sim["effort"], sim["jerk"])
+        else:
+            Ps, Js = self.reward.scaled(P, J)
         sim["effort_scaled"] += Ps * counted
         sim["jerk_scaled"] += Js * counted
         sim["chunks"] += counted.long()

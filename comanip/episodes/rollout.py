@@ -22,7 +22,7 @@ from comanip.artifacts.scalers import make_reward
 from comanip.episodes.env import TRACE_KEYS, make_env
 from comanip.progress import Progress
 from comanip.sim.metrics import METRICS, SCALED, episode_metrics, gain_shape, summarize
-from comanip.sim.reward import chunk_measures
+from comanip.sim.reward import Reward, chunk_measures
 from comanip.utils import atomic_write, csv_text, write_json
 
 ROW_KEYS = ("controller", "human", "id", "episodes")
@@ -116,34 +116,28 @@ def run_episodes(
 
 
 def measure(cfg: DictConfig, eps: Episodes) -> list[dict[str, float]]:
-    """Per-episode metrics (docs/models.md, Metrics) from recorded traces."""
+    """Per-episode metrics (docs/models.md, Metrics) from recorded traces: the primary cost
+    ``cost_trial`` of the whole trial's effort and jerk through the trial scalers, and
+    ``cost_chunk``, the mean over the reward's 40-tick chunks through the chunk scalers."""
     dt = float(cfg.plant.dt)
     hold_ticks = int(round(cfg.task.hold_time / dt))
-    reward = make_reward(cfg)
+    per_chunk, per_trial = make_reward(cfg, "chunk"), make_reward(cfg, "trial")
     chunk, cutoff = int(cfg.env.decision_ticks), float(cfg.env.jerk_cutoff)
+    D, limit = float(cfg.task.D), float(cfg.task.time_limit)
     out = []
     for i in range(eps.count):
-        m = episode_metrics(
-            eps.trace(i, "x"),
-            eps.trace(i, "v"),
-            eps.trace(i, "F_h"),
-            D=float(cfg.task.D),
-            W=float(eps.info["W"][i]),
-            dt=dt,
-            hold_ticks=hold_ticks,
-            jerk_cutoff=float(cfg.env.jerk_cutoff),
-        )
+        x, v, F_h, W = eps.trace(i, "x"), eps.trace(i, "v"), eps.trace(i, "F_h"), eps.info["W"][i]
+        m = episode_metrics(x, v, F_h, D=D, W=float(W), dt=dt, hold_ticks=hold_ticks,
+                            jerk_cutoff=cutoff, time_limit=limit)  # fmt: skip
         shape = gain_shape(
-            eps.trace(i, "G_H"), eps.trace(i, "v"), eps.trace(i, "x"), D=float(cfg.task.D),
-            W=float(eps.info["W"][i]), G_min=float(cfg.plant.G_min), G_nom=float(cfg.plant.G_nom),
-            G_max=float(cfg.plant.G_max),
+            eps.trace(i, "G_H"), v, x, D=D, W=float(W), G_min=float(cfg.plant.G_min),
+            G_nom=float(cfg.plant.G_nom), G_max=float(cfg.plant.G_max),
         )  # fmt: skip
         m["gain_shape"] = float(shape["all"])
+        m.update(trial_costs(per_trial, m["effort"], m["jerk"]))
         # the reward's view: mean over the episode's decision chunks of scaled effort and jerk
-        P, J = chunk_measures(eps.trace(i, "v"), eps.trace(i, "F_h"), dt, cutoff, chunk)
-        Ps, Js = reward.scaled(P, J)
-        m["effort_scaled"], m["jerk_scaled"] = float(np.mean(Ps)), float(np.mean(Js))
-        m["cost"] = reward.combine(m["effort_scaled"], m["jerk_scaled"])
+        P, J = chunk_measures(v, F_h, dt, cutoff, chunk)
+        m.update(chunk_costs(per_chunk, P, J))
         for key in SHIELD:
             if key in eps.info:
                 m[key] = float(eps.info[key][i])
@@ -151,6 +145,20 @@ def measure(cfg: DictConfig, eps: Episodes) -> list[dict[str, float]]:
         m["id"] = int(round(float(eps.info["fitts_id"][i])))
         out.append(m)
     return out
+
+
+def trial_costs(scoring: Reward, P: float, J: float) -> dict[str, float]:
+    """The thesis' trial-level cost: w P_s + (1 - w) J_s of the whole trial's P and J."""
+    Ps, Js = (float(v) for v in scoring.scaled(np.float64(P), np.float64(J)))
+    return {"effort_scaled": Ps, "jerk_scaled": Js, "cost_trial": scoring.combine(Ps, Js)}
+
+
+def chunk_costs(scoring: Reward, P: np.ndarray, J: np.ndarray) -> dict[str, float]:
+    """The mean over chunks of the scaled chunk effort and jerk, and their cost."""
+    Ps, Js = scoring.scaled(P, J)
+    Ps, Js = float(np.mean(Ps)), float(np.mean(Js))
+    return {"effort_scaled_chunk": Ps, "jerk_scaled_chunk": Js,
+            "cost_chunk": scoring.combine(Ps, Js)}  # fmt: skip
 
 
 def summary_row(
@@ -205,7 +213,7 @@ def write_outputs(
         atomic_write(run_dir / "traces.npz", lambda p: np.savez_compressed(p.open("wb"), **arrays))
 
 
-def format_table(rows: list[dict], metrics: Iterable[str] = (*METRICS, "cost"),
+def format_table(rows: list[dict], metrics: Iterable[str] = (*METRICS, "cost_trial", "cost_chunk"),
                  tag: str = "ci95") -> str:  # fmt: skip
     """Plain text table of means with the half-widths of their intervals."""
     names = ["success_rate" if m == "success" else m for m in metrics]

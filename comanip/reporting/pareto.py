@@ -9,7 +9,7 @@ import numpy as np
 from comanip.reporting.figures import plt, save
 
 
-def fig_pareto(result: dict, path: Path) -> Path:
+def fig_pareto(result: dict, path: Path, reading: str = "") -> Path:
     """Fig. 4.6: scaled effort against scaled jerk per trial, the front, and the winners."""
     pts = np.array(result["points"])
     idx = result["trials"]
@@ -25,7 +25,8 @@ def fig_pareto(result: dict, path: Path) -> Path:
                label=f"lowest cost per group, w = {result['w']:.2f}")  # fmt: skip
     ax.set_xlabel("scaled effort (min-max)")
     ax.set_ylabel("scaled jerk (quantile)")
-    ax.set_title(f"{result['winners_on_front']} of {result['groups']} winners on the front")
+    ax.set_title(f"{result['winners_on_front']} of {result['groups']} winners on the front"
+                 + (f" ({reading})" if reading else ""), fontsize=10)  # fmt: skip
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     return save(fig, path)

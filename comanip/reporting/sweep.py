@@ -40,8 +40,11 @@ def gather(sweep_dir: Path) -> list[dict]:
             f = t["final_eval"]
             rows.append({**base, "kind": "train", "episodes": t["episodes"],
                          "wall_time_s": t["wall_time_s"], "w": t.get("w"),
-                         "cost_ddqn": f["ddqn"]["cost"], "cost_ddqn_ci95": f["ddqn"]["cost_ci95"],
-                         "cost_ann": f["ann"]["cost"], "cost_ann_ci95": f["ann"]["cost_ci95"],
+                         "cost_ddqn": f["ddqn"]["cost_trial"],
+                         "cost_ddqn_ci95": f["ddqn"]["cost_trial_ci95"],
+                         "success_ddqn": f["ddqn"]["success"],
+                         "cost_ann": f["ann"]["cost_trial"],
+                         "cost_ann_ci95": f["ann"]["cost_trial_ci95"],
                          "cost_diff": f["cost_difference_ddqn_minus_ann"]["mean"],
                          "cost_diff_ci95": f["cost_difference_ddqn_minus_ann"]["ci95"],
                          })  # fmt: skip
@@ -54,14 +57,16 @@ def gather(sweep_dir: Path) -> list[dict]:
 
 # the columns a sweep's table keeps (report_all=true keeps every one)
 PRIMARY = {
-    "train": ("episodes", "cost_ddqn", "cost_ann", "cost_diff", "cost_diff_ci95", "wall_time_s"),
-    "evaluate": ("controller", "human", "id", "success_rate", "cost", "effort", "jerk",
-                 "movement_time"),
+    "train": ("episodes", "cost_ddqn", "success_ddqn", "cost_ann", "cost_diff", "cost_diff_ci95",
+              "wall_time_s"),
+    "evaluate": ("controller", "human", "id", "success_rate", "cost_trial", "cost_chunk",
+                 "effort", "jerk", "completion_time"),
 }  # fmt: skip
 LABELS = {
-    "cost": "cost w P + (1 - w) J (scaled)", "cost_ddqn": "held-out cost (scaled)",
+    "cost_trial": "cost w P + (1 - w) J (trial)", "cost_chunk": "cost (chunk mean)",
+    "cost_ddqn": "held-out cost_trial", "success_ddqn": "ddqn parks",
     "success_rate": "success rate", "effort": "effort (J)", "jerk": "jerk (m²/s⁵)",
-    "movement_time": "movement time (s)",
+    "completion_time": "completion time (s)", "movement_time": "movement time (s)",
 }  # fmt: skip
 
 
@@ -109,7 +114,7 @@ def figure(rows: list[dict], path: Path) -> Path:
         ax.set_ylabel(LABELS["cost_ddqn"])
         ax.legend(fontsize=8)
     else:
-        metric = "cost_ddqn" if train else "cost"
+        metric = "cost_ddqn" if train else "cost_trial"
         names = [label(r, keys) for r in rows]
         values = [r.get(metric, np.nan) for r in rows]
         errors = [r.get(f"{metric}_ci95", 0.0) or 0.0 for r in rows]

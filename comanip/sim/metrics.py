@@ -3,8 +3,10 @@
 Per episode: success (held in the zone), effort P = sum |F_h v| dt, jerk J = sum (d2v/dt2)^2 dt
 on the low-passed velocity, F_ave and v_ave over [t_i, t_f] (t_i: v first above 2 % of its
 peak; t_f: the cart first reaches the zone), movement time t_f - t_i, overshoots (zone
-re-entries after first leaving it). The env accumulates effort and jerk tick by tick with
-:class:`JerkMeter`, which is the same recursion as :func:`jerk` on a whole trace.
+re-entries after first leaving it); from t_i, the completion time (until parked: the hold
+complete; an unparked trial counts at the time limit, and as unparked in ``success``) and the
+time to the zone (the first entry: the movement time). The env accumulates effort and jerk
+tick by tick with :class:`JerkMeter`, the same recursion as :func:`jerk` on a whole trace.
 """
 
 from __future__ import annotations
@@ -16,8 +18,12 @@ import numpy as np
 import torch
 from scipy import signal, stats
 
-METRICS = ("success", "effort", "jerk", "F_ave", "v_ave", "movement_time", "overshoot")
-SCALED = ("effort_scaled", "jerk_scaled", "cost")  # through the reward's Pareto scalers
+METRICS = ("success", "effort", "jerk", "F_ave", "v_ave", "movement_time", "completion_time",
+           "time_to_zone", "overshoot")  # fmt: skip
+# through the Pareto analysis' scalers: per trial (the primary cost, as the thesis' Fig. 4.6
+# and 4.8) and the mean over the reward's 40-tick chunks (what the agent is trained on)
+SCALED = ("effort_scaled", "jerk_scaled", "cost_trial", "effort_scaled_chunk",
+          "jerk_scaled_chunk", "cost_chunk")  # fmt: skip
 ONSET_FRACTION = 0.02  # t_i: v first exceeds 2 % of the trial's peak velocity
 
 
@@ -72,6 +78,16 @@ def longest_run(mask: np.ndarray) -> int:
     return best
 
 
+def parked_tick(mask: np.ndarray, hold_ticks: int) -> int | None:
+    """Index of the tick that completes the first run of ``hold_ticks`` in the zone."""
+    run = 0
+    for k, m in enumerate(mask):
+        run = run + 1 if m else 0
+        if run >= hold_ticks:
+            return k
+    return None
+
+
 def episode_metrics(
     x: np.ndarray,
     v: np.ndarray,
@@ -82,8 +98,10 @@ def episode_metrics(
     dt: float,
     hold_ticks: int,
     jerk_cutoff: float,
+    time_limit: float | None = None,
 ) -> dict[str, float]:
-    """All per-episode metrics of one trial given its traces (length = the trial's ticks)."""
+    """All per-episode metrics of one trial given its traces (length = the trial's ticks).
+    ``time_limit`` is the completion time of an unparked trial (default: its duration)."""
     x, v, F_h = (np.asarray(a, dtype=np.float64) for a in (x, v, F_h))
     speed = np.abs(v)
     peak = float(speed.max()) if speed.size else 0.0
@@ -95,13 +113,17 @@ def episode_metrics(
     t_f = max(t_f, t_i)
     seg = slice(t_i, t_f + 1)
     inside = np.abs(x - D) <= 0.5 * W
+    parked = parked_tick(inside, hold_ticks)
+    limit = len(x) * dt if time_limit is None else float(time_limit)
     return {
-        "success": float(longest_run(inside) >= hold_ticks),
+        "success": float(parked is not None),
         "effort": effort(F_h, v, dt),
         "jerk": jerk(v, dt, jerk_cutoff),
         "F_ave": float(np.mean(np.abs(F_h[seg]))),
         "v_ave": float(np.mean(speed[seg])),
         "movement_time": (t_f - t_i) * dt if reached else float("nan"),
+        "completion_time": (parked - t_i + 1) * dt if parked is not None else limit,
+        "time_to_zone": (t_f - t_i) * dt if reached else float("nan"),
         "overshoot": float(max(entries.size - 1, 0)),
         "peak_force": float(np.max(np.abs(F_h))) if F_h.size else 0.0,
         "peak_speed": peak,

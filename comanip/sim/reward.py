@@ -1,4 +1,5 @@
-"""The reward of layer two: per 40-tick chunk, r = -(w P_s + (1 - w) J_s) (thesis Eq. 2.6).
+"""The reward of layer two: per 40-tick chunk, r = -(w P_s + (1 - w) J_s) (thesis Eq. 2.6), of
+the chunk's effort and jerk or (``running``) of their sums since the episode's start.
 
 ``Scalers`` map a chunk's effort (min-max) and jerk (quantile transform) to [0, 1]; they are
 fitted by the Pareto analysis (:mod:`comanip.stages.pareto`) and read from its pareto.json by
@@ -88,6 +89,10 @@ class Reward:
     effort_scale: float = 1.0
     jerk_scale: float = 1.0
     time_cost: float = 0.0  # per chunk before the episode ends, in the reward only
+    # False: each chunk's own effort and jerk; True: the running sums since the episode's
+    # start at the chunk's end (the other reading of the thesis' "cumulative sum after every
+    # 40 steps"), scaled by scalers fitted on such running sums
+    running: bool = False
 
     def scaled(self, P, J):
         if self.scalers is None:

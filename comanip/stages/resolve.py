@@ -131,7 +131,9 @@ def training_key(cfg: DictConfig) -> str:
     training (:mod:`comanip.artifacts.keys`), the seed and the task, the reward's actual
     scalers and weight, and the exact person and estimator it was trained with (their files'
     hashes). ``cfg`` must be prepared (its person, estimator and scalers explicit)."""
-    sections = ("agent", "plant", "task", "schedule", "env", "safety", "faults", "human")
+    # train: how best.pt is selected
+    sections = ("agent", "plant", "task", "schedule", "env", "safety", "faults", "human",
+                "train")  # fmt: skip
     parts = {k: section_key(cfg, k, USE) for k in sections}
     parts["id"], parts["seed"] = int(cfg.id), int(cfg.seed)
     reward = make_reward(cfg)  # the content of the scalers, wherever they were read from
@@ -143,6 +145,8 @@ def training_key(cfg: DictConfig) -> str:
         parts["human_checkpoint"] = _file_hash(cfg.human.checkpoint, "human.checkpoint")
     else:  # the synthetic people
         parts["panel"] = section_key(cfg, "panel", USE)
+    if cfg.train.validation == "panel":  # best.pt is picked on people of this panel
+        parts["validation_panel"] = section_key(cfg, "panel", USE)
     if cfg.intent.kind != "none":
         parts["intent"] = _file_hash(cfg.intent.checkpoint, "intent.checkpoint")
     return digest(parts)
@@ -154,13 +158,24 @@ def _file_hash(value: str, key: str) -> str:
     return hashlib.sha256(resolved(value, key).read_bytes()).hexdigest()[:16]
 
 
+def agent_run_dir(cfg: DictConfig) -> Path:
+    """Where the cache keeps the training run of this (prepared) setup's agent."""
+    return Path(cfg.paths.cache) / "agents" / f"ddqn-{training_key(cfg)}"
+
+
+def agent_is_cached(cfg: DictConfig, say=print) -> bool:
+    """Has this setup's agent been trained into the cache (its final.pt written)?"""
+    ready = prepare(cfg, skip=("agent",), say=say)
+    return (agent_run_dir(ready) / "checkpoints" / "final.pt").exists()
+
+
 def resolve_agent_checkpoint(cfg: DictConfig, say=print) -> Path:
     """``agent.checkpoint``: a path, or ``auto``: the cache, training the agent first (with
     ``python -m comanip.train``'s loop, saying so) when this exact setup has none yet."""
     if cfg.agent.checkpoint != "auto":
         return Path(cfg.agent.checkpoint)
     cfg = prepare(cfg, skip=("agent",), say=say)
-    run_dir = Path(cfg.paths.cache) / "agents" / f"ddqn-{training_key(cfg)}"
+    run_dir = agent_run_dir(cfg)
     final = run_dir / "checkpoints" / "final.pt"
     if not final.exists():
         check_writable(run_dir.parent)
@@ -171,7 +186,7 @@ def resolve_agent_checkpoint(cfg: DictConfig, say=print) -> Path:
                 say(f"comanip: no trained DDQN agent for this setup yet (seed {cfg.seed}, id "
                     f"{cfg.id}); training it into {run_dir}")  # fmt: skip
                 run(cfg, run_dir)
-    return final
+    return final.with_name(f"{cfg.agent.select}.pt")  # training writes both
 
 
 # --------------------------------------------------------------------------- locking
@@ -201,5 +216,5 @@ def describe(cfg: DictConfig) -> dict[str, str]:
             "agent": view["agent"].get("checkpoint")}  # fmt: skip
 
 
-__all__ = ["ARTIFACTS", "DataError", "artifact_lock", "prepare", "resolve_agent_checkpoint",
-           "resolve_store", "training_key"]
+__all__ = ["ARTIFACTS", "DataError", "agent_is_cached", "agent_run_dir", "artifact_lock",
+           "prepare", "resolve_agent_checkpoint", "resolve_store", "training_key"]

@@ -12,13 +12,16 @@ the C-VAE person and the Pareto scalers, each cached by the hash of what made it
 
 and each collector batch: count finished episodes (epsilon decays and the target syncs per
 episode, as the thesis does), extend the buffer, take ``agent.updates_per_batch`` gradient
-steps, log, evaluate greedily now and then, checkpoint. The collector resets every episode at
+steps, log, evaluate greedily on the validation people every ``train.eval_every`` episodes
+(and at the end) and keep the best policy, checkpoint. The collector resets every episode at
 the start of each batch, so a checkpoint between batches holds the whole state (networks,
 optimizer, buffer, counters, RNG) and ``train.resume`` continues a run exactly.
 
-Writes into the run dir: ``checkpoints/`` (periodic ``last.pt`` and ``final.pt``), ``logs/``
-(the logger's), ``train_metrics.json`` (episodes, wall time, final evaluation against
-``agent=ann`` on the same held-out seeds).
+Writes into the run dir: ``checkpoints/`` (periodic ``last.pt``, ``final.pt`` and ``best.pt``:
+the policy with the lowest ``cost_trial`` among the validation evaluations that park in at
+least ``train.min_success`` of episodes), ``logs/`` (the logger's), ``validation.csv`` (the
+learning curve), ``train_metrics.json`` (episodes, wall time, the selection, the final policy
+against ``agent=ann`` on the same held-out seeds).
 """
 
 from __future__ import annotations
@@ -45,10 +48,11 @@ from comanip.artifacts.checkpoints import CheckpointError, load_checkpoint, save
 from comanip.config import ConfigError, derive, validate
 from comanip.episodes.env import make_env
 from comanip.episodes.rollout import measure, run_episodes
+from comanip.humans.parametric import ParametricHumanConfig
 from comanip.loggers import close_logger, log_row, make_logger
 from comanip.progress import Progress
 from comanip.sim.metrics import mean_ci
-from comanip.utils import seed_everything, write_json
+from comanip.utils import atomic_write, csv_text, seed_everything, write_json
 
 log = logging.getLogger(__name__)
 BUFFER_KEYS = ("obs", "action", ("next", "obs"), ("next", "reward"), ("next", "done"),
@@ -61,6 +65,30 @@ class Counters:
     frames: int = 0  # decisions collected
     batches: int = 0
     updates: int = 0
+
+
+@dataclass
+class Selection:
+    """The validation evaluations so far (the learning curve) and the best of them."""
+
+    curve: list[dict]
+    best: dict | None = None
+
+    def offer(self, record: dict, min_success: float) -> bool:
+        """Add an evaluation; True if it is the new best."""
+        self.curve.append(record)
+        if self.best is None or rank(record, min_success) < rank(self.best, min_success):
+            self.best = record
+            return True
+        return False
+
+
+def rank(record: dict, min_success: float) -> tuple:
+    """Lower is better: parking policies (success >= min_success) by cost_trial first; then
+    the others by success, then cost (so a best.pt exists even if no evaluation parks)."""
+    parks = record["success"] >= min_success
+    return (0, 0.0, record["cost_trial"]) if parks else (1, -record["success"],
+                                                         record["cost_trial"])  # fmt: skip
 
 
 # --------------------------------------------------------------------------- factories
@@ -139,7 +167,8 @@ def epsilon(cfg: DictConfig, episodes: int) -> float:
 
 
 # --------------------------------------------------------------------------- checkpoints
-def save_training(path: Path, cfg, policy, loss, target, optim, buffer, counters, env) -> Path:
+def save_training(path: Path, cfg, policy, loss, target, optim, buffer, counters, env,
+                  selection: Selection) -> Path:  # fmt: skip
     """Everything a resumed run needs, as tensors and numbers (loaded with weights_only)."""
     state = {f"policy/{k}": v.cpu() for k, v in policy.state_dict().items()}
     params = loss.target_value_network_params.flatten_keys("/")
@@ -148,13 +177,22 @@ def save_training(path: Path, cfg, policy, loss, target, optim, buffer, counters
     state["optimizer"] = optim.state_dict()
     state["counters"] = {f.name: getattr(counters, f.name) for f in fields(Counters)}
     state["target_counter"] = int(target.counter)
+    state["selection"] = {"curve": selection.curve, "best": selection.best}
     state["rng/torch"] = torch.get_rng_state()
     state["rng/env"] = env.rng.get_state()
     manifest = policy_manifest(cfg) | {"config_yaml": OmegaConf.to_yaml(cfg, resolve=True)}
     return save_checkpoint(path, "agent", state, manifest)
 
 
-def load_training(path, cfg, policy, loss, target, optim, buffer, counters, env) -> None:
+def save_policy(path: Path, cfg, policy, record: dict) -> Path:
+    """The greedy policy alone (what evaluation loads), with the evaluation that chose it."""
+    state = {f"policy/{k}": v.detach().cpu().clone() for k, v in policy.state_dict().items()}
+    manifest = policy_manifest(cfg) | {"selected": record}
+    return save_checkpoint(path, "agent", state, manifest)
+
+
+def load_training(path, cfg, policy, loss, target, optim, buffer, counters, env,
+                  selection: Selection) -> None:  # fmt: skip
     state, manifest = load_checkpoint(path, "agent")
     want = policy_manifest(cfg)["config"]
     if manifest.get("config") != want:
@@ -171,16 +209,19 @@ def load_training(path, cfg, policy, loss, target, optim, buffer, counters, env)
     for k, v in state["counters"].items():
         setattr(counters, k, int(v))
     target.counter = int(state["target_counter"])
+    selection.curve, selection.best = list(state["selection"]["curve"]), state["selection"]["best"]
     torch.set_rng_state(state["rng/torch"])
     env.rng.set_state(state["rng/env"])
 
 
 # --------------------------------------------------------------------------- evaluation
 def evaluate_policy(cfg: DictConfig, policy, episodes: int, seed: int) -> list[dict]:
-    """Greedy episodes of ``policy`` (a CPU copy of it: the env lives on the CPU)."""
+    """Greedy episodes of ``policy`` (a CPU copy of it: the env lives on the CPU), measured."""
     policy.eval()
     on_cpu = policy if _on_cpu(policy) else copy.deepcopy(policy).to("cpu")
-    with torch.no_grad():
+    # the training's random stream is left as it was: how often one validates does not change
+    # what is trained (and a resumed run continues exactly)
+    with torch.no_grad(), torch.random.fork_rng(devices=[]):
         eps = run_episodes(cfg, episodes, seed=seed, policy=on_cpu)
     return measure(cfg, eps)
 
@@ -189,9 +230,45 @@ def _on_cpu(module) -> bool:
     return all(p.device.type == "cpu" for p in module.parameters())
 
 
+def validation_config(cfg: DictConfig) -> DictConfig:
+    """Whom the validation evaluates: the training person, or (``train.validation=panel``)
+    synthetic people of a panel that neither trains nor tests."""
+    t = cfg.train
+    if t.validation == "train":
+        return cfg
+    if int(t.validation_offset) == int(cfg.fidelity.heldout_offset):
+        raise ConfigError("train.validation_offset", f"is {int(t.validation_offset)}, the "
+                          "held-out test panel's offset (fidelity.heldout_offset): validation "
+                          "people must not be test people")  # fmt: skip
+    panel = cfg.panel.copy()
+    panel.seed = int(cfg.panel.seed) + int(t.validation_offset)
+    human = cfg.human
+    if human.kind != "parametric":  # the panel's people, as the schema's defaults simulate them
+        human = OmegaConf.structured(ParametricHumanConfig())
+    return derive(cfg, human=human, panel=panel)
+
+
+def validate_policy(cfg: DictConfig, policy, episodes: int) -> dict:
+    """One validation evaluation: its summary, tagged with the training episodes."""
+    seed = int(cfg.seed) + int(cfg.train.eval_seed_offset)
+    per = evaluate_policy(validation_config(cfg), policy, int(cfg.train.eval_episodes), seed)
+    policy.train()
+    return {"episodes_trained": episodes, **summary(per)}
+
+
+def crossed(every: int, before: int, after: int) -> bool:
+    """Did a batch that took the episode count from ``before`` to ``after`` pass a multiple
+    of ``every``?"""
+    return every > 0 and after // every > before // every
+
+
+SUMMARY_KEYS = ("cost_trial", "cost_chunk", "effort_scaled", "jerk_scaled", "effort", "jerk",
+                "success", "completion_time")  # fmt: skip
+
+
 def summary(per: list[dict], confidence: float = 0.95) -> dict:
     out = {"episodes": len(per)}
-    for k in ("cost", "effort_scaled", "jerk_scaled", "effort", "jerk", "success"):
+    for k in SUMMARY_KEYS:
         mean, half = mean_ci((e[k] for e in per), confidence)
         out[k], out[f"{k}_ci95"] = mean, half
     return out
@@ -206,7 +283,7 @@ def final_comparison(cfg: DictConfig, policy) -> dict:
     ddqn = evaluate_policy(cfg, policy, episodes, seed)
     ann_cfg = derive(cfg, agent=AnnAgentConfig())
     ann = measure(ann_cfg, run_episodes(ann_cfg, episodes, seed=seed))
-    diff = [d["cost"] - a["cost"] for d, a in zip(ddqn, ann, strict=True)]
+    diff = [d["cost_trial"] - a["cost_trial"] for d, a in zip(ddqn, ann, strict=True)]
     mean, half = mean_ci(diff, 0.95)
     return {"eval_seed": seed, "ddqn": summary(ddqn), "ann": summary(ann),
             "cost_difference_ddqn_minus_ann": {"mean": mean, "ci95": half}}  # fmt: skip
@@ -252,16 +329,19 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     device = device_of(cfg)
     policy, explore, loss, target, optim = make_parts(cfg, env)
     buffer = make_buffer(cfg, device)
-    counters = Counters()
+    counters, selection = Counters(), Selection(curve=[])
+    validation_config(cfg)  # a bad validation panel fails now, not after the first batch
     collector = make_collector(env, explore, cfg, device)  # resets env (draws from its generator)
     if t.resume != "none":
-        load_training(t.resume, cfg, policy, loss, target, optim, buffer, counters, env)
+        load_training(t.resume, cfg, policy, loss, target, optim, buffer, counters, env,
+                      selection)  # fmt: skip
         print(f"comanip: resumed {t.resume} at {counters.episodes} episodes")
     else:
         seed_everything(int(cfg.seed))  # the same RNG state whether or not a resume follows
         env.rng.manual_seed(int(cfg.seed))
     logger = make_logger(cfg, run_dir, exp_name=f"train_ddqn_id{cfg.id}_seed{cfg.seed}")
     ckpt_dir = run_dir / "checkpoints"
+    state = (cfg, policy, loss, target, optim, buffer, counters, env, selection)
     bar = Progress(total=int(a.episodes), initial=counters.episodes, unit="ep", desc="train ddqn",
                disable=None if t.progress else True)  # fmt: skip
     start, env_time, update_time = time.perf_counter(), 0.0, 0.0
@@ -278,6 +358,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
                 sync_buffers(loss)
             done = batch["next", "done"].squeeze(-1)
             finished = batch["next"][done]
+            before = counters.episodes
             counters.episodes += len(finished)
             explore[1].eps.fill_(epsilon(cfg, counters.episodes))
             buffer.extend(batch.reshape(-1).select(*BUFFER_KEYS))
@@ -295,22 +376,17 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
                             eps=f"{row['epsilon']:.2f}")  # fmt: skip
 
             last = counters.episodes >= int(a.episodes)
-            if t.eval_every and counters.batches % int(t.eval_every) == 0 and not last:
-                seed = int(cfg.seed) + int(t.eval_seed_offset)
-                per = evaluate_policy(cfg, policy, int(t.eval_episodes), seed)
-                log_row(logger, "eval", summary(per), step=counters.episodes)
-                policy.train()
+            if crossed(int(t.eval_every), before, counters.episodes) and not last:
+                select(cfg, policy, counters.episodes, selection, ckpt_dir, logger)
             if t.checkpoint_every and counters.batches % int(t.checkpoint_every) == 0 and not last:
-                save_training(ckpt_dir / "last.pt", cfg, policy, loss, target, optim, buffer,
-                              counters, env)  # fmt: skip
+                save_training(ckpt_dir / "last.pt", *state)
             if last:
                 break
             tick = time.perf_counter()
     except KeyboardInterrupt as stop:  # Ctrl-C, or SIGTERM (a scheduler's pre-emption)
         collector.shutdown()
         bar.close()
-        path = save_training(ckpt_dir / "last.pt", cfg, policy, loss, target, optim, buffer,
-                             counters, env)  # fmt: skip
+        path = save_training(ckpt_dir / "last.pt", *state)
         stop.args = (f"interrupted at {counters.episodes} episodes; last checkpoint {path}; "
                      f"resume with train.resume={path}",)  # fmt: skip
         raise
@@ -318,13 +394,26 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     bar.close()
     wall = time.perf_counter() - start
 
-    final = save_training(ckpt_dir / "final.pt", cfg, policy, loss, target, optim, buffer,
-                          counters, env)  # fmt: skip
+    select(cfg, policy, counters.episodes, selection, ckpt_dir, logger)  # the final is a candidate
+    final = save_training(ckpt_dir / "final.pt", *state)
+    write_curve(run_dir / "validation.csv", selection)
     comparison = final_comparison(cfg, policy)
     log_row(logger, "eval", comparison["ddqn"], step=counters.episodes)
     close_logger(logger)
     return report(cfg, run_dir, counters, final, comparison, float(env.reward.w),
-                  (wall, env_time, update_time))  # fmt: skip
+                  (wall, env_time, update_time), selection)  # fmt: skip
+
+
+def select(cfg, policy, episodes: int, selection: Selection, ckpt_dir: Path, logger) -> None:
+    """A validation evaluation; a new best policy replaces best.pt."""
+    record = validate_policy(cfg, policy, episodes)
+    log_row(logger, "eval", record, step=episodes)
+    if selection.offer(record, float(cfg.train.min_success)):
+        save_policy(ckpt_dir / "best.pt", cfg, policy, record)
+
+
+def write_curve(path: Path, selection: Selection) -> None:
+    atomic_write(path, lambda p: p.write_text(csv_text(selection.curve)))
 
 
 def gradient_steps(cfg, policy, loss, optim, buffer, counters,
@@ -375,7 +464,7 @@ def progress_row(cfg, counters, eps: float, env_time: float, update_time: float,
     if len(finished):
         row.update(
             episode_return=float(finished["episode_return"].mean()),
-            cost=float(finished["episode_cost"].mean()),
+            cost_chunk=float(finished["episode_cost"].mean()),
             effort=float(finished["episode_effort_scaled"].mean()),
             jerk=float(finished["episode_jerk_scaled"].mean()),
             success=float(finished["success"].float().mean()),
@@ -384,7 +473,7 @@ def progress_row(cfg, counters, eps: float, env_time: float, update_time: float,
 
 
 def report(cfg, run_dir: Path, counters, final: Path, comparison: dict, w: float,
-           times: tuple[float, float, float]) -> dict:  # fmt: skip
+           times: tuple[float, float, float], selection: Selection) -> dict:  # fmt: skip
     """train_metrics.json and the closing lines."""
     wall, env_time, update_time = times
     result = {
@@ -394,6 +483,10 @@ def report(cfg, run_dir: Path, counters, final: Path, comparison: dict, w: float
         "ticks_per_second": counters.frames * int(cfg.env.decision_ticks) / max(env_time, 1e-9),
         "updates_per_second": counters.updates / max(update_time, 1e-9),
         "checkpoint": str(final), "w": w, "final_eval": comparison,
+        "best_checkpoint": str(final.with_name("best.pt")),
+        "selection": {"rule": f"lowest cost_trial with success >= {float(cfg.train.min_success)}"
+                      f" on the {cfg.train.validation} validation people",
+                      "best": selection.best, "curve": selection.curve},
     }  # fmt: skip
     result["episodes_budget"] = int(cfg.agent.episodes)
     write_json(run_dir / "train_metrics.json", result)
@@ -408,8 +501,13 @@ def report(cfg, run_dir: Path, counters, final: Path, comparison: dict, w: float
                     "=%d): the agent is its initial network", int(cfg.agent.warmup_frames))
     print(
         f"trained {counters.episodes} episodes in {wall:.0f} s ({counters.updates} updates); "
-        f"held-out cost: ddqn {d['cost']:.4f} ± {d['cost_ci95']:.4f}, ann {n['cost']:.4f} ± "
-        f"{n['cost_ci95']:.4f}, paired difference {diff['mean']:+.4f} ± {diff['ci95']:.4f}"
+        f"final policy, held-out cost_trial: ddqn {d['cost_trial']:.4f} ± "
+        f"{d['cost_trial_ci95']:.4f} (parks {d['success']:.0%}), ann {n['cost_trial']:.4f} ± "
+        f"{n['cost_trial_ci95']:.4f} (parks {n['success']:.0%}), paired difference "
+        f"{diff['mean']:+.4f} ± {diff['ci95']:.4f}"
     )
-    print(f"checkpoint: {final}")
+    b = selection.best
+    print(f"best.pt: the policy after {b['episodes_trained']} episodes (validation cost_trial "
+          f"{b['cost_trial']:.4f}, parks {b['success']:.0%}; {len(selection.curve)} evaluations)")
+    print(f"checkpoints: {final.with_name('best.pt')} (selected), {final} (final)")
     return result
