@@ -10,11 +10,11 @@ from comanip.humans.cvae import CVAE, fit_settings
 from comanip.stages.resolve import training_key
 
 
-def person(path, seed: int):
+def person(path, seed: int, store: str = "/data/trials"):
     torch.manual_seed(seed)
     cfg = comanip.compose(["human=cvae"])
     m = CVAE(40, [8, 16], 5, 8, 32, condition_on_id=True, condition_on_gain=True)
-    save_checkpoint(path, "human", m.state_dict(), {"config": fit_settings(cfg)})
+    save_checkpoint(path, "human", m.state_dict(), {"config": fit_settings(cfg), "store": store})
     return path
 
 
@@ -34,6 +34,10 @@ def test_training_key_follows_the_person_and_how_it_is_simulated(tmp_path, inten
                key("human.force_limit=100"), key("seed=1"), key("id=4"), key("reward.w=0.5"),
                key("agent.lr=0.001"), key("reward.time_cost=0.05")]  # fmt: skip
     assert base not in changed and len(set(changed)) == len(changed)
+    # the same fitted person in another cache (its manifest names another store folder)
+    (tmp_path / "elsewhere").mkdir()
+    elsewhere = person(tmp_path / "elsewhere" / "a.pt", 0, store="/other/cache/trials")
+    assert key(human=elsewhere) == base
 
 
 def test_the_fixed_gain_lives_in_the_fixed_gain_policy():

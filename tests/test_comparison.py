@@ -226,6 +226,7 @@ def test_learning_curves_put_the_seeds_on_common_episode_counts(tmp_path):
     assert all(a["xlabel"] == "training episodes" for a in axes)
 
 
+@pytest.mark.slow  # ~85 s: two interpreter start-ups and three trainings
 def test_missing_agents_train_side_by_side_into_the_cache(tmp_path, intent_checkpoint,
                                                          human_checkpoint):  # fmt: skip
     """eval.train_jobs=2: the grid's two missing agents are trained in two spawned processes

@@ -12,14 +12,13 @@ first holds a lock beside it, the other waits and then reuses it. Everything bel
 from __future__ import annotations
 
 import fcntl
-import hashlib
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from comanip.artifacts.checkpoints import check_given
+from comanip.artifacts.checkpoints import check_given, load_checkpoint, resolved
 from comanip.artifacts.keys import USE, digest, section_key
 from comanip.artifacts.scalers import make_reward
 from comanip.artifacts.store import DataError, TrialStore
@@ -129,8 +128,9 @@ def _fit_human(cfg, store, path) -> None:
 def training_key(cfg: DictConfig) -> str:
     """What a trained agent depends on: the key fields of every section that shapes its
     training (:mod:`comanip.artifacts.keys`), the seed and the task, the reward's actual
-    scalers and weight, and the exact person and estimator it was trained with (their files'
-    hashes). ``cfg`` must be prepared (its person, estimator and scalers explicit)."""
+    scalers and weight, and the exact person and estimator it was trained with (their tensors
+    and settings, not where their files lie). ``cfg`` must be prepared (its person, estimator
+    and scalers explicit)."""
     # train: how best.pt is selected
     sections = ("agent", "plant", "task", "schedule", "env", "safety", "faults", "human",
                 "train")  # fmt: skip
@@ -142,20 +142,23 @@ def training_key(cfg: DictConfig) -> str:
         "scalers": reward.scalers.to_dict() if reward.scalers else None,
     }
     if cfg.human.kind == "cvae":  # the fitted model itself
-        parts["human_checkpoint"] = _file_hash(cfg.human.checkpoint, "human.checkpoint")
+        parts["human_checkpoint"] = _content_hash(cfg.human.checkpoint, "human.checkpoint",
+                                                  "human")  # fmt: skip
     else:  # the synthetic people
         parts["panel"] = section_key(cfg, "panel", USE)
     if cfg.train.validation == "panel":  # best.pt is picked on people of this panel
         parts["validation_panel"] = section_key(cfg, "panel", USE)
     if cfg.intent.kind != "none":
-        parts["intent"] = _file_hash(cfg.intent.checkpoint, "intent.checkpoint")
+        parts["intent"] = _content_hash(cfg.intent.checkpoint, "intent.checkpoint", "intent")
     return digest(parts)
 
 
-def _file_hash(value: str, key: str) -> str:
-    from comanip.artifacts.checkpoints import resolved
-
-    return hashlib.sha256(resolved(value, key).read_bytes()).hexdigest()[:16]
+def _content_hash(value: str, key: str, kind: str) -> str:
+    """What a fitted checkpoint is, wherever it lies: its tensors' hash and its settings (the
+    file's bytes also hold locations, e.g. the trial store's path, so two caches with the
+    same model would key different agents)."""
+    _, manifest = load_checkpoint(resolved(value, key), kind)
+    return digest({"tensors": manifest["tensor_sha256"], "config": manifest.get("config")})
 
 
 def agent_run_dir(cfg: DictConfig) -> Path:
