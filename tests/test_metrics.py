@@ -12,8 +12,8 @@ from comanip.sim.metrics import (
     episode_metrics,
     fitts_fit,
     jerk,
-    longest_run,
     mean_ci,
+    parked_tick,
     summarize,
 )
 
@@ -90,9 +90,10 @@ def test_never_reaching_gives_nan_movement_time():
     assert np.isnan(m["movement_time"]) and m["success"] == 0.0
 
 
-def test_longest_run():
-    assert longest_run(np.array([1, 1, 0, 1, 1, 1, 0], bool)) == 3
-    assert longest_run(np.zeros(4, bool)) == 0
+def test_parked_tick_is_where_the_first_long_enough_run_ends():
+    assert parked_tick(np.array([1, 1, 0, 1, 1, 1, 0], bool), 3) == 5
+    assert parked_tick(np.array([1, 1, 0, 1, 1, 1, 0], bool), 4) is None
+    assert parked_tick(np.zeros(4, bool), 1) is None
 
 
 def test_fitts_fit_recovers_line():

@@ -18,12 +18,11 @@ from __future__ import annotations
 import numpy as np
 from scipy import stats
 
+from comanip.config import CONTROLLERS
 from comanip.evaluation.statistics import bootstrap_means, percentile, verdict_interval
 
 MIN_SUCCESS = 0.95  # a controller that claims to be better parks in at least this fraction
 MAX_SUCCESS_GAP = 0.02  # and at most this far below its comparator
-NAMES = {"fixed_min": "fixed G_min", "fixed_nom": "fixed G_nom", "fixed_max": "fixed G_max",
-         "ann": "ANN-only", "ddqn": "ANN+DDQN"}  # fmt: skip
 CLAIM_COLUMNS = ("claim", "person", "id", "controller", "comparator", "measure", "verdict",
                  "reason", "estimate", "ci95", "seed_ci95", "success",
                  "comparator_success")  # fmt: skip
@@ -71,7 +70,7 @@ def check(rates: dict, pairs: dict) -> list[dict]:
     paired_stats`)."""
     out = []
     for person, fid in sorted({(p, i) for p, i, _ in rates}):
-        present = [c for c in NAMES if (person, fid, c) in rates]
+        present = [c for c in CONTROLLERS if (person, fid, c) in rates]
 
         def add(claim, a, b, measure, person=person, fid=fid):
             pair = pairs.get((person, fid, a, b, measure))

@@ -70,14 +70,6 @@ def zone_entries(x: np.ndarray, D: float, W: float) -> np.ndarray:
     return np.flatnonzero(inside & ~prev)
 
 
-def longest_run(mask: np.ndarray) -> int:
-    best = run = 0
-    for m in mask:
-        run = run + 1 if m else 0
-        best = max(best, run)
-    return best
-
-
 def parked_tick(mask: np.ndarray, hold_ticks: int) -> int | None:
     """Index of the tick that completes the first run of ``hold_ticks`` in the zone."""
     run = 0
