@@ -19,10 +19,17 @@ from omegaconf import MISSING, DictConfig, OmegaConf
 from comanip.errors import UserError
 
 FITTS_IDS = (4, 6)
+# the people a grid evaluates on (heldout: synthetic people of panel.seed +
+# fidelity.heldout_offset) and those its agents may train with
+EVAL_HUMANS = ("cvae", "population", "parametric", "heldout")
+TRAIN_HUMANS = ("cvae", "population", "parametric")
 CONTROLLERS = ("fixed_min", "fixed_nom", "fixed_max", "ann", "ddqn")  # the five compared
 # field metadata read by comanip.artifacts.keys: what a field changes (default: the fitted artifact)
 NOT_IN_KEY = {"key": "none"}  # no artifact: a location, a switch of the console
 USE_ONLY = {"key": "use"}  # not the fitted model of its section, but what is built with it
+# a field added after artifacts were cached, whose default is the old behaviour: in the key
+# only when set to something else, so what was cached before it stays valid
+KEY_UNLESS_DEFAULT = {"key": "fit", "unless_default": True}
 
 
 class ConfigError(UserError):
@@ -230,6 +237,9 @@ class RewardConfig:
     time_cost: float = 0.0  # not in the thesis: added to every chunk before the episode ends,
     # in the reward only (the reported cost stays the thesis'). 0: the thesis' reward, which
     # does not mind a cart that is never parked (see README, "Layer two")
+    # not in the thesis: charged once, at the chunk in which an episode reaches the time limit
+    # unparked, in the reward only. 0: the thesis' reward
+    unparked_penalty: float = field(default=0.0, metadata=KEY_UNLESS_DEFAULT)
 
     def validate(self) -> None:
         if isinstance(self.w, str):
@@ -242,6 +252,8 @@ class RewardConfig:
         require(bool(self.scalers), "scalers", "auto, none or the path of a pareto.json")
         require_positive(self, "effort_scale", "jerk_scale")
         require(self.time_cost >= 0, "time_cost", f"must be >= 0, got {self.time_cost}")
+        require(self.unparked_penalty >= 0, "unparked_penalty",
+                f"must be >= 0, got {self.unparked_penalty}")  # fmt: skip
         require(self.accumulate in ("chunk", "running"), "accumulate",
                 f"chunk or running, got '{self.accumulate}'")  # fmt: skip
 
@@ -337,7 +349,10 @@ class EvalConfig:
     # a grid of cells in one run (comanip.evaluation.comparison); empty lists: the configured one
     controllers: list[str] = field(default_factory=list)  # fixed_min|fixed_nom|fixed_max|ann|ddqn
     ids: list[int] = field(default_factory=list)
-    humans: list[str] = field(default_factory=list)  # cvae | parametric | heldout
+    humans: list[str] = field(default_factory=list)  # EVAL_HUMANS
+    # whom the grid's DDQN agents train with (TRAIN_HUMANS): the learned person (the thesis),
+    # the training panel's synthetic people, or the population of both (human=population)
+    train_human: str = "cvae"
     fault_levels: list[float] = field(default_factory=list)  # scales the faults preset
     train_seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])  # ddqn, one agent each
     seed_offset: int = 20000  # a grid evaluates on seeds seed + this (never seen in training)
@@ -356,8 +371,10 @@ class EvalConfig:
         for i in self.ids:
             require(i in FITTS_IDS, "ids", f"unknown id {i}, use {FITTS_IDS}")
         for h in self.humans:
-            require(h in ("cvae", "parametric", "heldout"), "humans",
-                   f"unknown person '{h}', use cvae|parametric|heldout")  # fmt: skip
+            require(h in EVAL_HUMANS, "humans",
+                   f"unknown person '{h}', use {'|'.join(EVAL_HUMANS)}")  # fmt: skip
+        require(self.train_human in TRAIN_HUMANS, "train_human",
+                f"unknown person '{self.train_human}', use {'|'.join(TRAIN_HUMANS)}")  # fmt: skip
         for f in self.fault_levels:
             require(f >= 0, "fault_levels", "must be >= 0")
         require(len(self.train_seeds) >= 1, "train_seeds", "needs at least one seed")

@@ -19,6 +19,7 @@ defaults:
   - source: synthetic
   - split: trials
   - experiment: null
+  - lever: null  # the reward study's levers (conf/lever/), over the experiment
   - override hydra/launcher: comanip  # a sweep goes on past a failed job
   - _self_
 

@@ -13,6 +13,7 @@ import comanip
 from comanip import CONF_DIR
 from comanip.config import COMPONENT_GROUPS, SCHEMAS, Config, ConfigError, validate
 from comanip.episodes.env import make_env
+from comanip.humans.cvae import learned
 
 GROUPS = sorted(p.name for p in CONF_DIR.iterdir() if p.is_dir())
 OPTIONS = [(g, f.stem) for g in GROUPS for f in sorted((CONF_DIR / g).glob("*.yaml"))]
@@ -47,7 +48,7 @@ def test_every_option_composes_and_instantiates(
     # trained artifacts come from checkpoints here, not from fitting them in the cache
     extra = [*REQUIRED.get((group, option), []), f"intent.checkpoint={intent_checkpoint}"]
     cfg = compose_cfg([f"{group}={option}", *extra])
-    if cfg.human.kind == "cvae":  # an option that brings the learned person (cvae, ddqn, ...)
+    if learned(cfg):  # an option that brings the learned person (cvae, population, ddqn, ...)
         cfg = compose_cfg([f"{group}={option}", *extra, f"human.checkpoint={human_checkpoint}"])
     obj = validate(cfg)
     assert isinstance(obj, Config)

@@ -75,7 +75,7 @@ def test_stepping_tick_by_tick_equals_the_whole_sequence():
     person = CVAEHuman(m, D=0.4, xi_0=0.0, xi_lambda=0.05, force_limit=1e9)
     state = person.initial_state(1)
     person.reset(state, torch.tensor([True]), torch.tensor([0]), torch.tensor([6.0]),
-                 seq[0:1, 2], torch.Generator())  # fmt: skip
+                 seq[0:1, 2], torch.Generator(), torch.zeros(1))  # fmt: skip
     stepped = []
     for k in range(len(seq) - 1):
         td = TensorDict(

@@ -228,3 +228,28 @@ def test_public_api_signatures_match_the_modules():
     cfg = comanip.compose([])
     assert comanip.make_plant(cfg, dtype=torch.float64).simulate(
         torch.zeros(1, 5, dtype=torch.float64), 1.0)[0].dtype == torch.float64
+
+
+def test_unparked_penalty_is_charged_once_when_an_episode_times_out_unparked():
+    def run(*extra):
+        cfg = comanip.compose(["agent=fixed_nom", "id=4", "reward.scalers=none", *extra])
+        env = comanip.make_env(cfg, batch_size=3, seed=5)
+        td, rewards = env.reset(), []
+        while True:
+            td = env.step(act(td, 3))["next"]
+            rewards.append(td["reward"][:, 0].clone())
+            if td["done"].all():
+                return torch.stack(rewards), td
+
+    # a time limit too short to park: every episode times out, charged in its last chunk
+    r0, end0 = run("task.time_limit=2.5")
+    r1, end1 = run("task.time_limit=2.5", "reward.unparked_penalty=0.7")
+    assert not end0["success"].any()
+    last = torch.arange(len(r0))[:, None] == (end0["episode_chunks"] - 1)[None, :]
+    assert torch.allclose(r1, r0 - 0.7 * last.float(), atol=1e-6)
+    assert torch.equal(end1["episode_cost"], end0["episode_cost"])  # the thesis' cost
+    assert torch.allclose(end1["episode_return"], r1.sum(0), atol=1e-4)
+    # episodes that park are never charged
+    p0, park = run()
+    p1, _ = run("reward.unparked_penalty=0.7")
+    assert park["success"].all() and torch.equal(p0, p1)

@@ -9,7 +9,7 @@ from omegaconf import OmegaConf
 
 import comanip
 from comanip.artifacts import keys
-from comanip.config import NOT_IN_KEY, SCHEMAS, USE_ONLY, derive
+from comanip.config import KEY_UNLESS_DEFAULT, NOT_IN_KEY, SCHEMAS, USE_ONLY, derive
 
 SINGLE = ("pareto", "reward", "train", "fidelity", "data", "deploy")  # sections without options
 SECTIONS = [(group, name) for group, options in SCHEMAS.items() for name in options]
@@ -18,7 +18,8 @@ SECTIONS += [(section, section) for section in SINGLE]
 
 def _config_for(group: str, name: str):
     """A composed config whose ``group`` section is the option ``name``."""
-    overrides = {("human", "cvae"): ["human=cvae"], ("agent", "fixed"): ["agent=fixed_nom"],
+    overrides = {("human", "cvae"): ["human=cvae"], ("human", "population"): ["human=population"],
+                 ("agent", "fixed"): ["agent=fixed_nom"],
                  ("intent", "ann"): ["intent=ann"], ("logger", "wandb"): ["logger=wandb"],
                  ("logger", "none"): ["logger=none"],
                  ("logger", "tensorboard"): ["logger=tensorboard"],
@@ -53,6 +54,11 @@ def test_a_new_field_changes_the_key_unless_marked(group, name):
         b = _with_extra_field(cfg, group, 1, metadata)
         ka, kb = keys.section_key(a, group, levels), keys.section_key(b, group, levels)
         assert (ka != kb) == changes, (group, name, metadata, levels)
+    # added later with the old behaviour as its default: absent at it, in the key when set
+    at_default = keys.section_key(_with_extra_field(cfg, group, 0, KEY_UNLESS_DEFAULT), group)
+    assert "extra" not in at_default and at_default == keys.section_key(cfg, group)
+    set_ = keys.section_key(_with_extra_field(cfg, group, 1, KEY_UNLESS_DEFAULT), group)
+    assert set_ != at_default and set_["extra"] == 1
 
 
 def test_the_artifact_keys_follow_their_sections(intent_checkpoint):

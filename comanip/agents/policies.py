@@ -49,6 +49,23 @@ class ConstantPolicy(TensorDictModuleBase):
         return td
 
 
+class RandomPolicy(TensorDictModuleBase):
+    """A uniformly random multiplier index at every decision, from its own seeded generator:
+    the adaptive gains a learning agent might try (the learned person's fidelity under them)."""
+
+    in_keys = ["obs"]
+    out_keys = ["action"]
+
+    def __init__(self, n_actions: int, seed: int):
+        super().__init__()
+        self.n_actions = n_actions
+        self.gen = torch.Generator().manual_seed(int(seed))
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        td["action"] = torch.randint(self.n_actions, td.batch_size, generator=self.gen)
+        return td
+
+
 def controller_name(cfg: DictConfig) -> str:
     """The name rows and figures use: fixed_min | fixed_nom | fixed_max | ann | ddqn."""
     if cfg.agent.kind == "fixed":

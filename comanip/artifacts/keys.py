@@ -5,11 +5,14 @@ says otherwise in its metadata (``comanip.config.NOT_IN_KEY`` / ``USE_ONLY``):
 
     checkpoint: str = field(default="auto", metadata=NOT_IN_KEY)  # where it is, not what it is
     xi_0: float = field(default=0.2, metadata=USE_ONLY)           # how a fitted model is used
+    unparked_penalty: float = field(default=0.0, metadata=KEY_UNLESS_DEFAULT)  # added later
 
 ``NOT_IN_KEY`` fields change no artifact; ``USE_ONLY`` fields do not change the fitted model of
 their section but do change what is built with it downstream (an agent trained against the
-learned person depends on how that person is simulated). So a new schema field is in every
-key by default: forgetting to mark it costs a refit, never a stale artifact.
+learned person depends on how that person is simulated). ``KEY_UNLESS_DEFAULT`` fields
+(added after artifacts were cached, their default the old behaviour) enter the key only when
+set otherwise. So a new schema field is in every key by default: forgetting to mark it costs
+a refit, never a stale artifact.
 """
 
 from __future__ import annotations
@@ -37,9 +40,17 @@ def key_fields(schema: type, levels: tuple[str, ...] = FIT) -> list[str]:
 
 
 def section_key(cfg: DictConfig, section: str, levels: tuple[str, ...] = FIT) -> dict[str, Any]:
-    """The values of a section's key fields."""
+    """The values of a section's key fields (a ``KEY_UNLESS_DEFAULT`` field only when it is
+    not at its default)."""
     node = OmegaConf.to_container(cfg[section], resolve=True)
-    return {name: node[name] for name in key_fields(schema_of(cfg, section), levels)}
+    schema = schema_of(cfg, section)
+    return {name: node[name] for name in key_fields(schema, levels)
+            if not _at_added_default(schema, name, node[name])}  # fmt: skip
+
+
+def _at_added_default(schema: type, name: str, value: Any) -> bool:
+    f = schema.__dataclass_fields__[name]
+    return bool(f.metadata.get("unless_default")) and value == f.default
 
 
 def digest(parts: Any) -> str:

@@ -37,10 +37,11 @@ def make_reward(cfg: DictConfig, level: str | None = None) -> Reward:
     running = accumulate == "running"
     if r.scalers == "none":
         return Reward(float(r.w), None, float(r.effort_scale), float(r.jerk_scale),
-                      float(r.time_cost), running)  # fmt: skip
+                      float(r.time_cost), float(r.unparked_penalty), running)  # fmt: skip
     path = resolved(r.scalers, "reward.scalers")
     if not path.is_file():
         raise DataError(f"reward.scalers: no Pareto analysis at {path}")
     found = _read(str(path), path.stat().st_mtime)
     w = found["w"] if r.w == "auto" else float(r.w)
-    return Reward(w, found[accumulate], time_cost=float(r.time_cost), running=running)
+    return Reward(w, found[accumulate], time_cost=float(r.time_cost),
+                  unparked_penalty=float(r.unparked_penalty), running=running)  # fmt: skip

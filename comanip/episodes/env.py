@@ -17,7 +17,8 @@ The agent observes the last ``env.obs_ticks`` ticks of (v, F_h, G_H, K_HII), pic
 index and is rewarded -(w P_s + (1 - w) J_s) over the chunk, P_s and J_s the chunk's effort and
 jerk (or, with ``reward.accumulate=running``, the sums since the episode's start) through the
 Pareto scalers (:func:`comanip.artifacts.scalers.make_reward`), minus ``reward.time_cost``
-per chunk (0, the thesis, by default). Per episode the env also
+per chunk and ``reward.unparked_penalty`` once for an episode that times out unparked (both 0,
+the thesis, by default). Per episode the env also
 reports the means of P_s and J_s over its chunks and their cost (``episode_*``). Episodes
 that end mid-chunk stop counting (their state keeps evolving but nothing of it is recorded or
 rewarded); TorchRL resets them through ``"_reset"``.
@@ -173,14 +174,15 @@ class CoManipEnv(EnvBase):
         mask = torch.ones(self.n, dtype=torch.bool)
         if tensordict is not None and "_reset" in tensordict:
             mask = tensordict["_reset"].reshape(self.n).clone()
-        subject, fitts_id, G_fixed = self._episode_inputs(tensordict, mask)
+        subject, fitts_id, G_fixed, x0 = self._episode_inputs(tensordict, mask)
         G_H0 = torch.where(
             torch.isnan(G_fixed), torch.full_like(G_fixed, self.cfg.plant.G_nom), G_fixed
         )
         self._clear(mask, subject, fitts_id, G_fixed, G_H0)
-        self.plant.reset_state(self.plant_state, mask)
+        self.sim["x"][mask] = x0
+        self.plant.reset_state(self.plant_state, mask, x0)
         self.task.reset_state(self.task_state, mask, zone_width(self.task.D, fitts_id))
-        self.human.reset(self.sim["human"], mask, subject, fitts_id, G_H0, self.rng)
+        self.human.reset(self.sim["human"], mask, subject, fitts_id, G_H0, self.rng, x0)
         self.shield.reset(self.sim["shield"], mask, G_H0)
         self.faults.reset(self.sim["faults"], mask, self.rng)
         self.jerk_meter.reset(mask)
@@ -195,7 +197,8 @@ class CoManipEnv(EnvBase):
 
     def _episode_inputs(self, tensordict: TensorDictBase | None, mask: torch.Tensor):
         """The reset inputs of the starting episodes: ``subject`` (default: drawn), ``fitts_id``
-        (default: cfg.id) and ``G_fixed`` (default NaN: the adaptive schedule)."""
+        (default: cfg.id), ``G_fixed`` (default NaN: the adaptive schedule) and ``x0``, where
+        the cart starts at rest (default 0: the start of the reach)."""
         n, m = self.n, int(mask.sum())
 
         def pick(key: str, default: torch.Tensor) -> torch.Tensor:
@@ -209,7 +212,8 @@ class CoManipEnv(EnvBase):
         if m and (int(subject.max()) >= self.human.n_subjects or int(subject.min()) < 0):
             raise ValueError(f"subject must be in [0, {self.human.n_subjects})")
         fitts_id = pick("fitts_id", torch.full((m,), self.default_id))
-        return subject, fitts_id, pick("G_fixed", torch.full((m,), self.default_G_fixed))
+        G_fixed = pick("G_fixed", torch.full((m,), self.default_G_fixed))
+        return subject, fitts_id, G_fixed, pick("x0", torch.zeros(m))
 
     def _clear(self, mask, subject, fitts_id, G_fixed, G_H0) -> None:
         """The env's own per-episode state of the starting episodes, at rest."""
@@ -261,6 +265,8 @@ class CoManipEnv(EnvBase):
         sim["jerk_scaled"] += Js * counted
         sim["chunks"] += counted.long()
         cost = (self.reward.combine(Ps, Js) + self.reward.time_cost) * counted
+        timed_out = counted.bool() & sim["done"] & ~sim["success"]  # in this chunk, unparked
+        cost = cost + self.reward.unparked_penalty * timed_out.float()
         return self._output(-cost, mask_done=sim["done"], P=P, J=J)
 
     def _tick(self, active: torch.Tensor) -> None:
@@ -322,7 +328,8 @@ class CoManipEnv(EnvBase):
                 "episode_jerk_scaled": Js,
                 "episode_cost": self.reward.combine(Ps, Js),
                 "episode_return": -self.reward.combine(sim["effort_scaled"], sim["jerk_scaled"])
-                - self.reward.time_cost * sim["chunks"],
+                - self.reward.time_cost * sim["chunks"]
+                - self.reward.unparked_penalty * (sim["done"] & ~sim["success"]).float(),
                 "episode_chunks": sim["chunks"].clone(),
                 "reward": reward[:, None],
                 "done": mask_done.clone()[:, None],

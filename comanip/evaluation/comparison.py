@@ -55,8 +55,9 @@ from comanip.evaluation.statistics import (
     per_seed_means,
     t_interval,
 )
-from comanip.humans.cvae import CVAEHumanConfig
+from comanip.humans.cvae import CVAEHumanConfig, cvae_part, learned
 from comanip.humans.parametric import ParametricHumanConfig
+from comanip.humans.population import PopulationHumanConfig
 from comanip.progress import Progress
 from comanip.reporting.comparison import draw
 from comanip.sim.metrics import METRICS, SCALED
@@ -76,8 +77,11 @@ def artifacts(cfg: DictConfig, say=print) -> dict[str, str]:
     runs the intent estimator (a fixed gain simply ignores it)."""
     trains = "ddqn" in cfg.eval.controllers and (
         cfg.agent.kind != "ddqn" or cfg.agent.checkpoint in ("auto", "none")
-    )  # the learned agent is trained against the learned person
-    person = "cvae" in cfg.eval.humans or trains
+    )  # the learned agent is trained against eval.train_human
+    learned_people = ("cvae", "population")
+    person = any(h in learned_people for h in cfg.eval.humans) or (
+        trains and cfg.eval.train_human in learned_people
+    )
     base = derive(cfg, human=_cvae_human(cfg), intent=_ann_intent(cfg),
                   agent=AnnAgentConfig())  # fmt: skip
     ready = prepare(base, skip=("agent",) if person else ("agent", "human"), say=say)
@@ -90,7 +94,7 @@ def artifacts(cfg: DictConfig, say=print) -> dict[str, str]:
 def _cvae_human(cfg, checkpoint: str | None = None) -> DictConfig:
     """The configured learned person's settings (the schema's defaults if another person is
     configured), with ``checkpoint`` if given."""
-    h = cfg.human.copy() if cfg.human.kind == "cvae" else OmegaConf.structured(CVAEHumanConfig())
+    h = cvae_part(cfg.human) if learned(cfg) else OmegaConf.structured(CVAEHumanConfig())
     if checkpoint is not None:
         h.checkpoint = checkpoint
     return h
@@ -103,9 +107,21 @@ def _ann_intent(cfg) -> DictConfig:
     return intent
 
 
+def _population(cfg, checkpoint: str) -> DictConfig:
+    """The configured population (the schema's defaults if another person is configured),
+    its learned member the grid's C-VAE."""
+    mix = cfg.human if cfg.human.kind == "population" else PopulationHumanConfig()
+    weight = {"cvae_weight": float(mix.cvae_weight)}
+    fields = {**OmegaConf.to_container(_cvae_human(cfg, checkpoint)), **weight}
+    return OmegaConf.merge(OmegaConf.structured(PopulationHumanConfig),
+                           {k: v for k, v in fields.items() if k != "kind"})  # fmt: skip
+
+
 def _human(cfg, name: str, arts: dict):
     if name == "cvae":
         return _cvae_human(cfg, arts["human"]), cfg.panel
+    if name == "population":  # the learned person and the training panel's people
+        return _population(cfg, arts["human"]), cfg.panel
     panel = cfg.panel.copy()
     if name == "heldout":
         panel.seed = int(cfg.panel.seed) + int(cfg.fidelity.heldout_offset)
@@ -144,9 +160,10 @@ def cell_config(cfg, arts, controller: str, human: str, fid: int, level: float,
 
 def training_config(cfg: DictConfig, arts: dict, fid: int, train_seed: int) -> DictConfig:
     """The learned agent of (ID, training seed), one for every cell of the grid whatever its
-    person or fault level: trained against the learned person without faults, its validation
-    people drawn from the configured panel (not from a cell's, e.g. the held-out one)."""
-    cell = cell_config(cfg, arts, "ddqn", "cvae", fid, 0.0, train_seed)
+    person or fault level: trained against ``eval.train_human`` (the learned person by
+    default) without faults, its validation people drawn from the configured panel (not from
+    a cell's, e.g. the held-out one)."""
+    cell = cell_config(cfg, arts, "ddqn", str(cfg.eval.train_human), fid, 0.0, train_seed)
     return derive(cell, seed=int(train_seed), faults=FaultsConfig())
 
 

@@ -220,12 +220,12 @@ class CVAEHuman(TensorDictModuleBase):
             batch_size=[batch],
         )
 
-    def reset(self, state, mask, subject, fitts_id, G_H0, gen) -> None:
+    def reset(self, state, mask, subject, fitts_id, G_H0, gen, x0) -> None:
         if not bool(mask.any()):
             return
         rest = torch.zeros(int(mask.sum()), self.model.window, len(CHANNELS))
-        rest[..., 2] = G_H0[:, None]  # the cart at rest at the start, this trial's gain
-        rest[..., 3] = self.D
+        rest[..., 2] = G_H0[:, None]  # the cart at rest where it starts, this trial's gain
+        rest[..., 3] = (self.D - x0)[:, None]
         state["window"][mask] = rest
         state["h"][mask] = 0.0
         state["c"][mask] = 0.0
@@ -277,6 +277,19 @@ def load_cvae(path: str | Path, cfg: DictConfig | None = None) -> tuple[CVAE, di
     except RuntimeError as err:
         raise CheckpointError(f"human checkpoint {path} does not fit its config: {err}") from None
     return model.eval(), manifest
+
+
+def learned(cfg: DictConfig) -> bool:
+    """Does the configured person use a fitted C-VAE (``human=cvae`` or a schema built on it,
+    e.g. the population)? Then ``human.checkpoint`` is an artifact to resolve and key."""
+    return issubclass(OmegaConf.get_type(cfg.human) or object, CVAEHumanConfig)
+
+
+def cvae_part(human: DictConfig) -> DictConfig:
+    """The C-VAE settings of a person built on it (the population's learned member), as a
+    ``human=cvae`` section: the same fit key, so the same cached model."""
+    fields = {k: human[k] for k in CVAEHumanConfig.__dataclass_fields__ if k != "kind"}
+    return OmegaConf.merge(OmegaConf.structured(CVAEHumanConfig), fields)
 
 
 def _plain(value):

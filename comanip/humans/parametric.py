@@ -124,8 +124,10 @@ class ParametricHuman(TensorDictModuleBase):
         fitts_id: torch.Tensor,
         G_H0: torch.Tensor,
         gen: torch.Generator,
+        x0: torch.Tensor,
     ) -> None:
-        """Start new episodes for the masked entries: subject, plan, noise phase."""
+        """Start new episodes for the masked entries: subject, plan (from the cart's start
+        ``x0`` to an aim point near the target), noise phase."""
         n = int(mask.sum())
         if n == 0:
             return
@@ -137,13 +139,13 @@ class ParametricHuman(TensorDictModuleBase):
         state["delay"][mask] = (
             torch.round(p["reaction_delay"] / self.dt).long().clamp(1, self.hist_len - 1)
         )
-        state["hist_x"][mask] = 0.0
+        state["hist_x"][mask] = x0[:, None]
         state["hist_v"][mask] = 0.0
         state["plan_s"][mask] = 0.0
         state["plan_idle"][mask] = 0.0
         state["F_cmd"][mask] = 0.0
-        state["plan_x0"][mask] = 0.0
-        state["plan_dx"][mask] = aim
+        state["plan_x0"][mask] = x0
+        state["plan_dx"][mask] = aim - x0
         state["plan_T"][mask] = T
         state["G_hat"][mask] = G_H0
         state["noise"][mask] = 0.0

@@ -49,10 +49,42 @@ def gather(sweep_dir: Path) -> list[dict]:
                          "cost_diff_ci95": f["cost_difference_ddqn_minus_ann"]["ci95"],
                          })  # fmt: skip
         elif metrics.exists():
-            for r in json.loads(metrics.read_text())["rows"]:
+            m = json.loads(metrics.read_text())
+            for r in m["rows"]:
                 rows.append({**base, "kind": "evaluate", **{k: v for k, v in r.items()
                              if not isinstance(v, list | dict)}})  # fmt: skip
+            rows += [{**base, **r} for r in paired_rows(m)]
     return rows
+
+
+def paired_rows(m: dict) -> list[dict]:
+    """A grid's ANN+DDQN - ANN-only rows (one per person and ID, lowest fault level): the
+    paired primary cost with its seed-level interval, raw effort and jerk differences, both
+    success rates, the claim's verdict and the agents' training time."""
+    pairs = {(p["human"], p["id"], p["key"]): p for p in m.get("paired", [])
+             if p["a"] == "ddqn" and p["b"] == "ann"
+             and p["fault_level"] == min(q["fault_level"] for q in m["paired"])}  # fmt: skip
+    rate = {(r["human"], r["id"], r["controller"]): r["success_rate"] for r in m["rows"]
+            if r.get("train_seed") in ("", "all", None) and r.get("fault_level", 0) == min(
+                q.get("fault_level", 0) for q in m["rows"])}  # fmt: skip
+    verdict = {(c["person"], c["id"]): c["verdict"] for c in m.get("claims", [])
+               if c["controller"] == "ddqn" and c["comparator"] == "ann"
+               and c["measure"] == "cost_trial"}  # fmt: skip
+    training = [t.get("wall_time_s") for t in m.get("training", {}).values()]
+    out = []
+    for (human, fid, key), p in sorted(pairs.items()):
+        if key != "cost_trial":
+            continue
+        raw = {k: pairs.get((human, fid, k), {}).get("mean") for k in ("effort", "jerk")}
+        out.append({"kind": "paired", "human": human, "id": fid, "cost_diff": p["mean"],
+                    "cost_diff_seed_ci95": [p["seed_lo"], p["seed_hi"]], "seeds": p["seeds"],
+                    "success_ddqn": rate.get((human, fid, "ddqn")),
+                    "success_ann": rate.get((human, fid, "ann")),
+                    "effort_diff": raw["effort"], "jerk_diff": raw["jerk"],
+                    "verdict": verdict.get((human, fid)),
+                    "agent_train_s": sum(t for t in training if t) or None,
+                    "wall_time_s": m.get("wall_time_s")})  # fmt: skip
+    return out
 
 
 # the columns a sweep's table keeps (report_all=true keeps every one)
@@ -61,6 +93,8 @@ PRIMARY = {
               "wall_time_s"),
     "evaluate": ("controller", "human", "id", "success_rate", "cost_trial", "cost_chunk",
                  "effort", "jerk", "completion_time"),
+    "paired": ("human", "id", "cost_diff", "cost_diff_seed_ci95", "seeds", "success_ddqn",
+               "success_ann", "effort_diff", "jerk_diff", "verdict", "agent_train_s"),
 }  # fmt: skip
 LABELS = {
     "cost_trial": "cost w P + (1 - w) J (trial)", "cost_chunk": "cost (chunk mean)",
@@ -101,8 +135,23 @@ def figure(rows: list[dict], path: Path) -> Path:
     evaluated controller), labelled by what varies, with its interval."""
     keys = swept(rows)
     train = [r for r in rows if r["kind"] == "train"]
+    paired = [r for r in rows if r["kind"] == "paired"]
     fig, ax = plt.subplots(figsize=(7.5, 4.5))
-    if train and "reward.w" in keys:
+    if paired:  # a study: each run's paired difference per person and ID
+        rows = paired
+        names = [", ".join([label(r, keys), f"{r['human']} ID {r['id']}"]) for r in rows]
+        mean = np.array([r["cost_diff"] for r in rows], dtype=float)
+        lo, hi = (np.array([r["cost_diff_seed_ci95"][k] for r in rows], dtype=float)
+                  for k in (0, 1))  # fmt: skip
+        err = np.nan_to_num(np.vstack((mean - lo, hi - mean)))
+        colors = ["tab:green" if h < 0 else "0.45" for h in np.nan_to_num(hi, nan=1.0)]
+        ax.barh(range(len(rows)), mean, xerr=err, color=colors, capsize=3)
+        ax.axvline(0.0, color="k", lw=0.8)
+        ax.set_yticks(range(len(rows)), names, fontsize=8)
+        ax.invert_yaxis()
+        ax.set_xlabel("ANN+DDQN - ANN-only cost_trial, seed-level 95 % interval "
+                      "(green: below 0)")  # fmt: skip
+    elif train and "reward.w" in keys:
         for fid in sorted({str(r["overrides"].get("id", "")) for r in train}):
             sel = [r for r in train if str(r["overrides"].get("id", "")) == fid]
             ws = sorted({float(r["overrides"]["reward.w"]) for r in sel})
@@ -127,6 +176,26 @@ def figure(rows: list[dict], path: Path) -> Path:
     ax.grid(alpha=0.3)
     fig.set_size_inches(7.5, max(3.0, 1.2 + 0.32 * len(rows)))
     return save(fig, path, dpi=100)
+
+
+TITLES = {
+    "train": "Training runs",
+    "evaluate": "Evaluated cells",
+    "paired": "ANN+DDQN - ANN-only (paired cost_trial, seed-level 95 % interval)",
+}
+
+
+def tables(rows: list[dict], everything: bool) -> str:
+    """One table, or with several kinds of rows (a grid's cells and its paired differences)
+    one titled table per kind."""
+    kinds = [k for k in PRIMARY if any(r["kind"] == k for r in rows)]
+    if len(kinds) == 1 or everything:
+        return markdown(rows, columns(rows, everything))
+    parts = []
+    for kind in kinds:
+        sel = [r for r in rows if r["kind"] == kind]
+        parts.append(f"## {TITLES[kind]}\n\n" + markdown(sel, columns(sel, False)))
+    return "\n".join(parts)
 
 
 def markdown(rows: list[dict], cols: list[str]) -> str:
@@ -154,8 +223,7 @@ def run(cfg: DictConfig, run_dir: Path) -> list[dict]:
     everything = columns(rows, True)
     flat = [{**{k: _get(r, k) for k in everything}, **r["overrides"]} for r in rows]
     atomic_write(run_dir / "sweep.csv", lambda p: p.write_text(csv_text(flat, everything)))
-    cols = columns(rows, bool(cfg.report_all))
-    table = markdown(rows, cols)
+    table = tables(rows, bool(cfg.report_all))
     atomic_write(run_dir / "sweep.md", lambda p: p.write_text(table))
     figure(rows, run_dir / "fig_sweep.png")
     print(table, end="")

@@ -89,6 +89,7 @@ class Reward:
     effort_scale: float = 1.0
     jerk_scale: float = 1.0
     time_cost: float = 0.0  # per chunk before the episode ends, in the reward only
+    unparked_penalty: float = 0.0  # once, when an episode times out unparked (reward only)
     # False: each chunk's own effort and jerk; True: the running sums since the episode's
     # start at the chunk's end (the other reading of the thesis' "cumulative sum after every
     # 40 steps"), scaled by scalers fitted on such running sums

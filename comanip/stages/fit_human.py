@@ -32,6 +32,7 @@ from comanip.humans.cvae import (
     CHANNELS,
     CVAEHumanConfig,
     build,
+    cvae_part,
     fit_settings,
     kl_divergence,
     step,
@@ -461,6 +462,9 @@ def heldout_config(cfg: DictConfig) -> DictConfig:
 def with_cvae(cfg: DictConfig) -> DictConfig:
     """``python -m comanip.fit_human`` without ``human=cvae``: the C-VAE's defaults; with it,
     the config as given (its ``human.*`` overrides kept)."""
-    if issubclass(schema_of(cfg.human, "human"), CVAEHumanConfig):
+    schema = schema_of(cfg.human, "human")
+    if schema is CVAEHumanConfig:
         return cfg
+    if issubclass(schema, CVAEHumanConfig):  # a person built on it: its learned member
+        return derive(cfg, human=cvae_part(cfg.human))
     return derive(cfg, human=CVAEHumanConfig())

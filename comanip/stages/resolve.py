@@ -59,7 +59,7 @@ def prepare(cfg: DictConfig, *, skip: tuple[str, ...] = (), store: bool = False,
         if out.intent.kind == "ann" and _wants(out.intent.checkpoint, "intent", skip):
             out.intent.checkpoint = str(_cached(out, the_store(), estimator.cache_path,
                                                 _fit_intent, "intent estimator", say))  # fmt: skip
-        if out.human.kind == "cvae" and _wants(out.human.checkpoint, "human", skip):
+        if cvae.learned(out) and _wants(out.human.checkpoint, "human", skip):
             out.human.checkpoint = str(_cached(out, the_store(), cvae.cache_path, _fit_human,
                                                "C-VAE person", say))  # fmt: skip
         if out.agent.kind == "ddqn" and _wants(out.agent.checkpoint, "agent", skip):
@@ -69,7 +69,7 @@ def prepare(cfg: DictConfig, *, skip: tuple[str, ...] = (), store: bool = False,
 
 def _check_given_paths(cfg: DictConfig, skip: tuple[str, ...]) -> None:
     uses = {"intent.checkpoint": cfg.intent.kind == "ann" and "intent" not in skip,
-            "human.checkpoint": cfg.human.kind == "cvae" and "human" not in skip,
+            "human.checkpoint": cvae.learned(cfg) and "human" not in skip,
             "agent.checkpoint": cfg.agent.kind == "ddqn" and "agent" not in skip}  # fmt: skip
     for key, used in uses.items():
         value = str(OmegaConf.select(cfg, key))
@@ -141,10 +141,10 @@ def training_key(cfg: DictConfig) -> str:
         "w": reward.w,
         "scalers": reward.scalers.to_dict() if reward.scalers else None,
     }
-    if cfg.human.kind == "cvae":  # the fitted model itself
+    if cvae.learned(cfg):  # the fitted model itself
         parts["human_checkpoint"] = _content_hash(cfg.human.checkpoint, "human.checkpoint",
                                                   "human")  # fmt: skip
-    else:  # the synthetic people
+    if cfg.human.kind != "cvae":  # the synthetic people (alone or in the population)
         parts["panel"] = section_key(cfg, "panel", USE)
     if cfg.train.validation == "panel":  # best.pt is picked on people of this panel
         parts["validation_panel"] = section_key(cfg, "panel", USE)

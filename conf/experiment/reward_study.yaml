@@ -1,0 +1,17 @@
+# @package _global_
+# The reward study: one comparison of ANN+DDQN against ANN-only on held-out people at both
+# IDs (five training seeds each, validation-selected policies) per lever of conf/lever/.
+#     python -m comanip.evaluate experiment=reward_study
+#     python -m comanip.report sweep_dir=outputs/multirun/evaluate/DAY/TIME
+# One lever:  python -m comanip.evaluate experiment=reward_study hydra.mode=RUN lever=unparked
+# The thesis lever's agents are thesis_comparison's (the same cache entries).
+defaults:
+  - thesis_comparison
+eval:
+  controllers: [ann, ddqn]
+  humans: [heldout]
+hydra:
+  mode: MULTIRUN
+  sweeper:
+    params:
+      lever: thesis,time_cost,unparked,w050,w075,parametric,population
