@@ -214,9 +214,18 @@ class FidelityConfig:
 
     episodes: int = 60  # simulated episodes per (gain, id) cell
     heldout_offset: int = 100  # held-out people: panel.seed + this
+    # under adaptive gains (comanip.stages.fidelity): episodes per (panel, id, controller)
+    # and person, and per recovery start
+    adaptive_episodes: int = 100
+    recovery_episodes: int = 100
+    # a trained agent to check the person under too: a checkpoint path ({id} is filled in),
+    # or none
+    agent: str = field(default="none", metadata=NOT_IN_KEY)
 
     def validate(self) -> None:
         require(self.episodes >= 2, "episodes", "must be >= 2")
+        require(self.adaptive_episodes >= 2, "adaptive_episodes", "must be >= 2")
+        require(self.recovery_episodes >= 1, "recovery_episodes", "must be >= 1")
 
 
 @dataclass

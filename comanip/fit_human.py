@@ -18,11 +18,14 @@ __all__ = ["main", "run"]
 def run(cfg: DictConfig, run_dir: Path) -> dict:
     """The C-VAE person of this config (fitted into the cache if it is missing) and its
     fidelity report against the training panel and the held-out people."""
+    from comanip.config import derive
+    from comanip.intent.estimator import switched_on
     from comanip.stages.fit_human import heldout_config, with_cvae
     from comanip.stages.fit_human import run as report
     from comanip.stages.resolve import prepare
 
-    cfg = with_cvae(cfg)
+    # the estimator too: the report checks the person under the adaptive gains it drives
+    cfg = derive(with_cvae(cfg), intent=switched_on(cfg.intent))
     held = prepare(heldout_config(cfg), skip=("human", "agent"), store=True)
     return report(prepare(cfg, skip=("agent",), store=True), run_dir, held)
 

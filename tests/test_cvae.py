@@ -126,7 +126,8 @@ def test_fit_human_command_on_a_small_store(tmp_path):
     cfg = comanip.compose([
         "human=cvae", f"paths.cache={tmp_path / 'cache'}", "source.sessions=1",
         "human.epochs=2", "human.rollout_epochs=1", "human.rollout_batch=36",
-        "fidelity.episodes=4",
+        "fidelity.episodes=4", "fidelity.adaptive_episodes=2", "fidelity.recovery_episodes=2",
+        "intent.epochs=2",
     ])  # fmt: skip
     report = fit_human(cfg, tmp_path)
     metrics = json.loads((tmp_path / "human_metrics.json").read_text())
@@ -149,7 +150,10 @@ def test_fit_human_command_on_a_small_store(tmp_path):
             assert f"{k}_sim" in c and f"{k}_data" in c and f"{k}_within_20pct" in c
     assert saved["heldout_people"]["panel_seed"] == cfg.panel.seed + 100
     assert "F_ave_sd_sim" in saved["fidelity"]["diversity"]
-    for fig in ("fig_fidelity_profiles.png", "fig_fidelity_metrics.png"):
+    adaptive = saved["adaptive_gains"]  # under the estimator's gains, against the panels
+    assert len(adaptive["cells"]) == 8 and len(adaptive["recovery"]) == 4
+    for fig in ("fig_fidelity_profiles.png", "fig_fidelity_metrics.png",
+                "fig_fidelity_adaptive.png"):
         assert (tmp_path / fig).stat().st_size > 10_000
     assert report["human_metrics"]["epochs_run"] == 2
     # the fit cached its metrics beside its checkpoint; a cache without them still reports

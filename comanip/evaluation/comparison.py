@@ -58,6 +58,7 @@ from comanip.evaluation.statistics import (
 from comanip.humans.cvae import CVAEHumanConfig, cvae_part, learned
 from comanip.humans.parametric import ParametricHumanConfig
 from comanip.humans.population import PopulationHumanConfig
+from comanip.intent.estimator import switched_on
 from comanip.progress import Progress
 from comanip.reporting.comparison import draw
 from comanip.sim.metrics import METRICS, SCALED
@@ -102,9 +103,7 @@ def _cvae_human(cfg, checkpoint: str | None = None) -> DictConfig:
 
 def _ann_intent(cfg) -> DictConfig:
     """The configured estimator's settings (and checkpoint), switched on."""
-    intent = cfg.intent.copy()
-    intent.kind = "ann"
-    return intent
+    return switched_on(cfg.intent)
 
 
 def _population(cfg, checkpoint: str) -> DictConfig:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
@@ -218,6 +218,13 @@ class NoIntentConfig(IntentConfig):
 
     def build(self, cfg: DictConfig) -> TensorDictModuleBase:
         return NoIntent()
+
+
+def switched_on(intent: DictConfig) -> DictConfig:
+    """The estimator of these settings (an ``intent=none`` section's fit settings and
+    checkpoint kept) as an ``intent=ann`` section."""
+    fields = {k: v for k, v in OmegaConf.to_container(intent).items() if k != "kind"}
+    return OmegaConf.merge(OmegaConf.structured(IntentConfig), fields)
 
 
 def make_intent(cfg: DictConfig) -> TensorDictModuleBase:

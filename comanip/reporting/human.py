@@ -49,3 +49,30 @@ def fig_fidelity_metrics(rows: list[dict], keys: tuple[str, ...], path: Path) ->
         ax.grid(alpha=0.3, axis="y")
     axes[0].legend(fontsize=7)
     return save(fig, path, dpi=100)
+
+
+def fig_adaptive_fidelity(rows: list[dict], floors: dict[str, float], path: Path) -> Path:
+    """Under adaptive gains: the learned person's relative error against the panel's people
+    per (panel, ID, controller), one panel per metric, its floor shaded."""
+    keys = list(floors)
+    fig, axes = plt.subplots(1, len(keys) + 1, figsize=(3.3 * (len(keys) + 1), 3.8))
+    labels = [f"{r['panel'][:5]} ID{r['id']}\n{r['controller']}" for r in rows]
+    y = np.arange(len(rows))
+    for ax, k in zip(axes, keys, strict=False):
+        rel = np.array([100 * r[k]["rel_error"] for r in rows])
+        ax.barh(y, rel, color=["tab:blue" if r[k]["within"] else "tab:red" for r in rows])
+        ax.axvspan(-100 * floors[k], 100 * floors[k], color="0.9", zorder=0)
+        ax.set_title(f"{k}: learned vs panel (%)", fontsize=9)
+        ax.set_yticks(y, labels if ax is axes[0] else [""] * len(rows), fontsize=7)
+        ax.invert_yaxis()
+        ax.grid(alpha=0.3, axis="x")
+    ax = axes[-1]
+    gap = np.array([100 * r["success"]["gap_points"] for r in rows])
+    ax.barh(y, gap, color=["tab:blue" if r["success"]["within"] else "tab:red" for r in rows])
+    ax.axvspan(-3, 3, color="0.9", zorder=0)
+    ax.set_title("success: learned - panel (points)", fontsize=9)
+    ax.set_yticks(y, [""] * len(rows))
+    ax.invert_yaxis()
+    ax.grid(alpha=0.3, axis="x")
+    fig.suptitle("The learned person under adaptive gains (red: outside its floor)", fontsize=10)
+    return save(fig, path, dpi=100)

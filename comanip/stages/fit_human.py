@@ -41,6 +41,8 @@ from comanip.intent.estimator import NoIntentConfig
 from comanip.progress import Progress
 from comanip.reporting.human import fig_fidelity_metrics, fig_fidelity_profiles
 from comanip.sim.task import zone_width
+from comanip.stages.fidelity import FLOORS, RECOVERY_LIMIT
+from comanip.stages.fidelity import report as adaptive_report
 from comanip.utils import EarlyStopping, seed_everything, write_json
 
 log = logging.getLogger(__name__)
@@ -437,6 +439,7 @@ def run(cfg: DictConfig, run_dir: Path, held_cfg: DictConfig) -> dict:
     report["heldout_people"] = {"panel_seed": held, **fidelity_report(
         held_cfg, cached, TrialStore.load(held_cfg.data.store), run_dir / "heldout",
         episodes)}  # fmt: skip
+    report["adaptive_gains"] = adaptive_report(cfg, run_dir)
     write_json(run_dir / "fidelity.json", report)
     for name, part in (("training panel", report["fidelity"]),
                        (f"held-out panel {held}", report["heldout_people"])):  # fmt: skip
@@ -450,7 +453,21 @@ def run(cfg: DictConfig, run_dir: Path, held_cfg: DictConfig) -> dict:
                     for k in (*COMPARED, "success")
                 )
             )
+    print_adaptive(report["adaptive_gains"])
     return report
+
+
+def print_adaptive(part: dict) -> None:
+    print("under adaptive gains, learned person vs the panel's people (relative error; success "
+          "in points; * outside its floor):")  # fmt: skip
+    for r in part["cells"]:
+        cells = [f"{k} {r[k]['rel_error']:+.0%}{'' if r[k]['within'] else '*'}" for k in FLOORS]
+        s = r["success"]
+        cells.append(f"success {100 * s['gap_points']:+.0f}{'' if s['within'] else '*'}")
+        print(f"  {r['panel']} ID {r['id']} {r['controller']}: " + ", ".join(cells))
+    for r in part["recovery"]:
+        print(f"  recovery ID {r['id']} from {r['start']} of the zone: parks in "
+              f"{r['parked']:.0%} within {RECOVERY_LIMIT:g} s")  # fmt: skip
 
 
 def heldout_config(cfg: DictConfig) -> DictConfig:
