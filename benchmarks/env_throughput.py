@@ -17,6 +17,7 @@ import time
 import torch
 
 import comanip
+from comanip.episodes.env import plain, store
 
 NOMINAL = 2  # index of the multiplier 1.0
 
@@ -40,11 +41,13 @@ def loop_rate(cfg, seconds: float) -> float:
     ticks, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
         env.reset()
+        sim = plain(env.sim)  # the view the env's own step ticks on
         for _ in range(env.max_ticks):
-            env._tick(active)
+            env._tick(sim, active)
             ticks += 1
-            if bool(env.sim["done"][0]):
+            if bool(sim["done"][0]):
                 break
+        store(env.sim, sim)
     return ticks / (time.perf_counter() - start)
 
 

@@ -49,6 +49,23 @@ from comanip.sim.task import Task, zone_width
 TRACE_KEYS = ("x", "v", "F_h", "F_r", "G_H", "K_HII", "d2t")
 
 
+
+def plain(td: TensorDictBase) -> dict:
+    """A nested dict holding the same tensors as ``td`` (no copy). A tick reads and writes
+    ~130 entries; a dict's are ~100 times cheaper than a TensorDict's checked ones, and the
+    tick's modules only index their inputs, so they run on either."""
+    return {k: plain(v) if isinstance(v, TensorDictBase) else v for k, v in td.items()}
+
+
+def store(td: TensorDictBase, view: dict) -> None:
+    """Put the entries a tick replaced in ``view`` back into ``td`` (in-place changes are
+    already there: the tensors are shared)."""
+    for k, v in view.items():
+        if isinstance(v, dict):
+            store(td[k], v)
+        elif td.get(k) is not v:
+            td.set(k, v)
+
 class CoManipEnv(EnvBase):
     batch_locked = True
 
@@ -234,7 +251,7 @@ class CoManipEnv(EnvBase):
 
     # ------------------------------------------------------------------ step
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        sim = self.sim
+        sim = plain(self.sim)  # the chunk's ticks index plain dicts: a TensorDict's get/set
         action = tensordict["action"].reshape(self.n).long()
         sim["multiplier"] = self.multipliers[action]
         if "G_fixed" in tensordict:  # a fixed-gain policy pins G_H where no reset did
@@ -245,7 +262,7 @@ class CoManipEnv(EnvBase):
         J = torch.zeros(self.n)
         for j in range(self.decision_ticks):
             active = ~sim["done"]
-            self._tick(active)
+            self._tick(sim, active)
             dP = (sim["F_h"] * sim["v"]).abs() * self.dt
             dJ = self.jerk_meter.step(sim["v"])
             a = active.float()
@@ -267,15 +284,16 @@ class CoManipEnv(EnvBase):
         cost = (self.reward.combine(Ps, Js) + self.reward.time_cost) * counted
         timed_out = counted.bool() & sim["done"] & ~sim["success"]  # in this chunk, unparked
         cost = cost + self.reward.unparked_penalty * timed_out.float()
+        store(self.sim, sim)
         return self._output(-cost, mask_done=sim["done"], P=P, J=J)
 
-    def _tick(self, active: torch.Tensor) -> None:
-        sim = self.sim
+    def _tick(self, sim: dict, active: torch.Tensor) -> None:
+        """One tick of every episode on the plain view of the env's state (see ``plain``)."""
         self.intent(sim)
         self.schedule(sim)
         sim["G_H"], _ = self.shield(sim["shield"], sim["G_H"], sim["F_sensed"], sim["v_sensed"])
         self.human(sim, gen=self.rng)
-        x, v, a = self._actuate(sim["F_h"], sim["G_H"])
+        x, v, a = self._actuate(sim["shield"], sim["F_h"], sim["G_H"])
         sim["x"], sim["v"], sim["a"] = x, v, a
         sim["F_r"] = self.plant.robot_force(sim["F_h"], v, a)
         sim["F_sensed"], sim["v_sensed"] = self.faults(sim["faults"], sim["F_h"], v, self.rng)
@@ -294,10 +312,9 @@ class CoManipEnv(EnvBase):
         sim["success"] |= success & active
         sim["done"] |= (success | truncated) & active
 
-    def _actuate(self, F_h: torch.Tensor, G_H: torch.Tensor):
+    def _actuate(self, shield: dict, F_h: torch.Tensor, G_H: torch.Tensor):
         """Force -> admittance -> velocity command -> robot, through the shield's guards: a
         bad force sample never enters the admittance, a bad command never reaches the robot."""
-        shield = self.sim["shield"]
         v_ref = self.plant.admittance(self.plant_state, G_H * self.shield.admit(shield, F_h))
         v_ref, stop = self.shield.command(shield, v_ref)
         v_ref = self.plant.halt(self.plant_state, v_ref, stop)

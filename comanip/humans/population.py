@@ -59,8 +59,7 @@ class PopulationHuman(TensorDictModuleBase):
         s = td["human"]
         forces = []
         for name, m in self.members.items():
-            view = TensorDict({k: td[k] for k in SHARED}, batch_size=td.batch_size)
-            view["human"] = s[name]
+            view = {**{k: td[k] for k in SHARED}, "human": s[name]}
             forces.append(m(view, gen=gen)["F_h"])
         td["F_h"] = torch.where(s["member"] == 0, forces[0], forces[1])
         return td

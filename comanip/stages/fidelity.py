@@ -88,12 +88,13 @@ def compare(learned: dict[str, float], people: dict[str, float]) -> dict:
 
 
 def under_adaptive_gains(cfg: DictConfig, panels: dict[str, int], episodes: int,
-                         progress: bool = True) -> list[dict]:  # fmt: skip
+                         progress: bool = True, ids=FITTS_IDS,
+                         controllers=CONTROLLERS) -> list[dict]:  # fmt: skip
     """One row per (panel, ID, controller): the learned person (``cfg.human``, resolved) and
     the panel's people under the same controller on the same episode seeds."""
     seed = int(cfg.seed)
     rows = []
-    cells = [(name, fid, c) for name in panels for fid in FITTS_IDS for c in CONTROLLERS]
+    cells = [(name, fid, c) for name in panels for fid in ids for c in controllers]
     for name, fid, controller in Progress(cells, desc="adaptive fidelity",
                                           disable=None if progress else True):  # fmt: skip
         base = _controller_config(cfg, controller, fid)
