@@ -28,8 +28,8 @@ EVAL = ["human=parametric", "id=4", "eval.episodes=32", "eval.traces=false",
 TINY = ["agent=ddqn", "human=parametric", "id=4", "agent.envs=4", "agent.batch_size=32",
         "agent.memory=2000", "agent.hidden=[16,16]", "agent.updates_per_batch=4",
         "agent.warmup_frames=64", "agent.target_sync_episodes=3", "agent.episodes=8",
-        "train.eval_every=0", "train.final_eval_episodes=4", "train.progress=false",
-        "reward.scalers=none", "logger=none"]  # fmt: skip
+        "train.eval_every=0", "train.final_eval_episodes=4", "train.eval_episodes=4",
+        "train.progress=false", "reward.scalers=none", "logger=none"]  # fmt: skip
 
 
 def rounded(value):

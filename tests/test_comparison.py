@@ -18,6 +18,7 @@ from comanip.evaluate import run
 from comanip.evaluation.claims import CLAIM_COLUMNS, check, growth
 from comanip.evaluation.comparison import all_pairs, claims, jerk_share, summary_rows
 from comanip.evaluation.statistics import bootstrap_ci, difference, paired_stats
+from comanip.reporting.sweep import paired_rows
 
 
 @pytest.fixture(scope="module")
@@ -67,6 +68,17 @@ def test_grid_writes_figures_tables_and_report(tmp_path, intent_checkpoint, agen
     assert (tmp_path / "fig_seeds.png").stat().st_size > 1000
     heldout = [r for r in rows if r["human"] == "heldout"]
     assert heldout and all(r["episodes"] in (6, 12) for r in heldout)
+    # what a study's sweep report takes from each grid: one paired row per person and ID
+    study = paired_rows(metrics)
+    assert {(r["human"], r["id"]) for r in study} == {(h, i) for h in ("parametric", "heldout")
+                                                      for i in (4, 6)}  # fmt: skip
+    for r in study:
+        p = next(q for q in metrics["paired"] if (q["human"], q["id"], q["key"], q["a"], q["b"])
+                 == (r["human"], r["id"], "cost_trial", "ddqn", "ann"))  # fmt: skip
+        assert r["cost_diff"] == p["mean"] and r["cost_diff_seed_ci95"] == [p["seed_lo"],
+                                                                            p["seed_hi"]]
+        assert r["seeds"] == 2 and r["verdict"] and 0.0 <= r["success_ddqn"] <= 1.0
+        assert r["effort_diff"] is not None and r["jerk_diff"] is not None
 
 
 def test_bootstrap_interval_covers_the_mean_and_shrinks_with_data():

@@ -17,8 +17,8 @@ from comanip.artifacts.checkpoints import load_checkpoint
 TRAIN = ["agent=ddqn", "human=parametric", "id=4", "agent.envs=4", "agent.batch_size=32",
          "agent.memory=2000", "agent.hidden=[16,16]", "agent.updates_per_batch=4",
          "agent.warmup_frames=64", "agent.episodes=100000", "train.eval_every=0",
-         "train.checkpoint_every=0", "train.final_eval_episodes=4", "reward.scalers=none",
-         "intent=none", "logger=csv"]  # fmt: skip
+         "train.checkpoint_every=0", "train.final_eval_episodes=4", "train.eval_episodes=4",
+         "reward.scalers=none", "intent=none", "logger=csv"]  # fmt: skip
 
 
 def _start(run: Path, *extra: str) -> subprocess.Popen:

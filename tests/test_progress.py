@@ -41,7 +41,7 @@ def test_commands_with_stdout_redirected_log_progress_into_the_job_log(tmp_path,
                   f"intent.checkpoint={intent_checkpoint}", "id=4", "agent.episodes=16",
                   "agent.envs=8", "agent.warmup_frames=16", "agent.batch_size=16",
                   "agent.updates_per_batch=2", "train.final_eval_episodes=4",
-                  "reward.scalers=none", "logger=none"],
+                  "train.eval_episodes=4", "reward.scalers=none", "logger=none"],
     }  # fmt: skip
     env = dict(os.environ, COMANIP_PROGRESS_EVERY="0")
     procs = {}

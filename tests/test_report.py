@@ -11,7 +11,8 @@ from comanip.reporting.figures import labels_of
 
 TINY_TRAIN = ["agent=ddqn", "human=parametric", "id=4", "agent.episodes=16", "agent.envs=8",
               "agent.warmup_frames=16", "agent.batch_size=16", "agent.updates_per_batch=2",
-              "train.final_eval_episodes=4", "reward.scalers=none", "logger=none"]  # fmt: skip
+              "train.final_eval_episodes=4", "train.eval_episodes=4", "reward.scalers=none",
+              "logger=none"]  # fmt: skip
 
 
 def _table(stdout: str) -> str:

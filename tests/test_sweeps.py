@@ -11,7 +11,7 @@ import pytest
 TINY = ["agent=ddqn", "human=parametric", "id=4", "agent.envs=4", "agent.batch_size=32",
         "agent.memory=2000", "agent.hidden=[16,16]", "agent.updates_per_batch=4",
         "agent.warmup_frames=64", "agent.episodes=6", "train.eval_every=0",
-        "train.final_eval_episodes=4", "logger=csv"]  # fmt: skip
+        "train.final_eval_episodes=4", "train.eval_episodes=4", "logger=csv"]  # fmt: skip
 
 
 def _run(args, timeout=900):
