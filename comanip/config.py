@@ -20,8 +20,9 @@ from comanip.errors import UserError
 
 FITTS_IDS = (4, 6)
 # the people a grid evaluates on (heldout: synthetic people of panel.seed +
-# fidelity.heldout_offset) and those its agents may train with
-EVAL_HUMANS = ("cvae", "population", "parametric", "heldout")
+# fidelity.heldout_offset, the test people; validation: of panel.seed +
+# train.validation_offset, whom choices are made on) and those its agents may train with
+EVAL_HUMANS = ("cvae", "population", "parametric", "heldout", "validation")
 TRAIN_HUMANS = ("cvae", "population", "parametric")
 CONTROLLERS = ("fixed_min", "fixed_nom", "fixed_max", "ann", "ddqn")  # the five compared
 # field metadata read by comanip.artifacts.keys: what a field changes (default: the fitted artifact)

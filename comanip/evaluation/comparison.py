@@ -124,6 +124,8 @@ def _human(cfg, name: str, arts: dict):
     panel = cfg.panel.copy()
     if name == "heldout":
         panel.seed = int(cfg.panel.seed) + int(cfg.fidelity.heldout_offset)
+    if name == "validation":  # the people training picks best.pt on (another seed of episodes)
+        panel.seed = int(cfg.panel.seed) + int(cfg.train.validation_offset)
     h = (
         cfg.human
         if cfg.human.kind == "parametric"
