@@ -304,3 +304,26 @@ def test_a_training_worker_ends_with_its_parent(tmp_path):
         time.sleep(0.1)
     os.kill(worker, signal.SIGKILL)
     raise AssertionError("the worker outlived its parent")
+
+
+def test_each_grid_person_is_whom_it_names(intent_checkpoint, human_checkpoint):
+    from comanip.evaluation.comparison import cell_config, training_config
+
+    cfg = comanip.compose(["agent=ddqn", f"intent.checkpoint={intent_checkpoint}"])
+    arts = {"pareto": "none", "intent": str(intent_checkpoint), "human": str(human_checkpoint)}
+    seed, f = int(cfg.panel.seed), cfg.fidelity
+    people = {name: cell_config(cfg, arts, "ann", name, 4, 0.0, 0)
+              for name in ("cvae", "population", "parametric", "heldout", "validation")}
+    assert {n: c.human.kind for n, c in people.items()} == {
+        "cvae": "cvae", "population": "population", "parametric": "parametric",
+        "heldout": "parametric", "validation": "parametric"}  # fmt: skip
+    assert {n: int(c.panel.seed) for n, c in people.items()} == {
+        "cvae": seed, "population": seed, "parametric": seed,
+        "heldout": seed + int(f.heldout_offset),
+        "validation": seed + int(cfg.train.validation_offset)}  # fmt: skip
+    assert people["population"].human.checkpoint == str(human_checkpoint)
+    for person in ("cvae", "population", "parametric"):  # whom the grid's agents train with
+        grid = comanip.compose(["agent=ddqn", f"eval.train_human={person}"])
+        trains = training_config(grid, arts, 6, 3)
+        assert trains.human.kind == person and int(trains.seed) == 3
+        assert int(trains.panel.seed) == seed  # validation people come from the training panel
