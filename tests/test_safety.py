@@ -97,7 +97,7 @@ def test_a_tight_velocity_limit_stops_the_robot_in_the_env():
 @pytest.mark.slow
 @pytest.mark.parametrize("agent", ["ann", "ddqn"])
 def test_adaptive_controllers_still_park_under_moderate_faults(agent):
-    """The trained estimator (and, for ddqn, the agent trained at ID 4 against the learned
+    """The trained estimator (and, for ddqn, the agent trained at ID 4 with the grid's default
     person, as experiment=robustness does) from the cache, trained on demand; the moderate
     fault preset on held-out people at ID 4: >= 90 % parked."""
     from comanip.agents.policies import make_policy

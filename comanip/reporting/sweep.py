@@ -233,4 +233,6 @@ def run(cfg: DictConfig, run_dir: Path) -> list[dict]:
 def _cell(v) -> str:
     if isinstance(v, float):
         return f"{v:.4g}"
+    if isinstance(v, list) and all(isinstance(x, float) for x in v):  # an interval
+        return "[" + ", ".join(f"{x:+.4g}" for x in v) + "]"
     return "" if v is None else str(v)

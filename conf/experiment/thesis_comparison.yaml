@@ -19,3 +19,4 @@ eval:
   episodes: 200
   traces: false
   train_jobs: 2  # two agents side by side, one torch thread each (2 cores)
+  train_human: cvae  # the thesis trains its agents against the learned person
