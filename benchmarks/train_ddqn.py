@@ -82,6 +82,14 @@ def main() -> None:
     print_table(results)
 
 
+def _picked(r: dict) -> str:
+    best = (r.get("selection") or {}).get("best") or {}
+    if not best:
+        return "-"
+    return (f"{best.get('episodes_trained', '-')} episodes / {best['cost_trial']:.4f}, "
+            f"{best['success']:.0%}")  # fmt: skip
+
+
 def print_table(results: dict[str, dict]) -> None:
     names = list(results)
     rows = [
@@ -92,8 +100,11 @@ def print_table(results: dict[str, dict]) -> None:
         ("env ticks per second", lambda r: f"{r['ticks_per_second']:,.0f}"),
         ("gradient updates", lambda r: f"{r['updates']}"),
         ("gradient updates per second", lambda r: f"{r['updates_per_second']:.1f}"),
-        ("held-out cost ddqn / ann", lambda r: f"{r['final_eval']['ddqn']['cost']:.4f} / "
-                                               f"{r['final_eval']['ann']['cost']:.4f}"),
+        ("final policy: cost_trial ddqn / ann", lambda r: (
+            f"{r['final_eval']['ddqn']['cost_trial']:.4f} / "
+            f"{r['final_eval']['ann']['cost_trial']:.4f}")),
+        ("final policy parks", lambda r: f"{r['final_eval']['ddqn']['success']:.0%}"),
+        ("best.pt: picked after / validation cost_trial, parks", lambda r: _picked(r)),
     ]  # fmt: skip
     print("\n| measure | " + " | ".join(names) + " |")
     print("|---|" + "---:|" * len(names))
