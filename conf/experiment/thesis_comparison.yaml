@@ -1,6 +1,7 @@
 # @package _global_
 # The thesis' results chapter (Fig. 4.7, 4.8, 5.1): five controllers x ID 4, 6 x the learned
-# person and held-out synthetic people, the DDQN agent over five training seeds (trained on
+# person, held-out synthetic people and the population (each episode the learned person or a
+# training-panel person), the DDQN agent over five training seeds (trained on
 # demand into the cache) with the policy each training picked on its validation people
 # (agent.select=best).      python -m comanip.evaluate experiment=thesis_comparison
 # The agents train on the fast path (experiment=fast_training: 1024 episodes at once, 1024 bf16
@@ -14,7 +15,7 @@ agent:
 eval:
   controllers: [fixed_min, fixed_nom, fixed_max, ann, ddqn]
   ids: [4, 6]
-  humans: [cvae, heldout]
+  humans: [cvae, heldout, population]
   train_seeds: [0, 1, 2, 3, 4]
   episodes: 200
   traces: false
