@@ -127,17 +127,21 @@ def test_recorded_d2t_and_force_consistency(cfg):
     assert torch.all(tr["K_HII"][:, :n] == 0)  # intent=none
 
 
-def test_time_cost_charges_every_chunk_before_the_end_and_leaves_the_cost_alone():
-    def run(*extra):
-        cfg = comanip.compose(["agent=fixed_nom", "id=4", "reward.scalers=none", *extra])
-        env = comanip.make_env(cfg, batch_size=3, seed=5)
-        td, rewards = env.reset(), []
-        while True:
-            td = env.step(act(td, 3))["next"]
-            rewards.append(td["reward"][:, 0].clone())
-            if td["done"].all():
-                return torch.stack(rewards), td
+def _rewards_to_the_end(*extra):
+    """Three fixed-nominal episodes at ID 4 to their ends: the rewards [chunks, 3] and the
+    last output."""
+    cfg = comanip.compose(["agent=fixed_nom", "id=4", "reward.scalers=none", *extra])
+    env = comanip.make_env(cfg, batch_size=3, seed=5)
+    td, rewards = env.reset(), []
+    while True:
+        td = env.step(act(td, 3))["next"]
+        rewards.append(td["reward"][:, 0].clone())
+        if td["done"].all():
+            return torch.stack(rewards), td
 
+
+def test_time_cost_charges_every_chunk_before_the_end_and_leaves_the_cost_alone():
+    run = _rewards_to_the_end
     r0, end0 = run()
     r1, end1 = run("reward.time_cost=0.25")
     counted = end0["episode_chunks"]  # chunks before each episode ended
@@ -231,16 +235,7 @@ def test_public_api_signatures_match_the_modules():
 
 
 def test_unparked_penalty_is_charged_once_when_an_episode_times_out_unparked():
-    def run(*extra):
-        cfg = comanip.compose(["agent=fixed_nom", "id=4", "reward.scalers=none", *extra])
-        env = comanip.make_env(cfg, batch_size=3, seed=5)
-        td, rewards = env.reset(), []
-        while True:
-            td = env.step(act(td, 3))["next"]
-            rewards.append(td["reward"][:, 0].clone())
-            if td["done"].all():
-                return torch.stack(rewards), td
-
+    run = _rewards_to_the_end
     # a time limit too short to park: every episode times out, charged in its last chunk
     r0, end0 = run("task.time_limit=2.5")
     r1, end1 = run("task.time_limit=2.5", "reward.unparked_penalty=0.7")

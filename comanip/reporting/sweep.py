@@ -61,12 +61,13 @@ def paired_rows(m: dict) -> list[dict]:
     """A grid's ANN+DDQN - ANN-only rows (one per person and ID, lowest fault level): the
     paired primary cost with its seed-level interval, raw effort and jerk differences, both
     success rates, the claim's verdict and the agents' training time."""
-    pairs = {(p["human"], p["id"], p["key"]): p for p in m.get("paired", [])
-             if p["a"] == "ddqn" and p["b"] == "ann"
-             and p["fault_level"] == min(q["fault_level"] for q in m["paired"])}  # fmt: skip
+    paired = m.get("paired", [])
+    level = min((p["fault_level"] for p in paired), default=0)
+    pairs = {(p["human"], p["id"], p["key"]): p for p in paired
+             if p["a"] == "ddqn" and p["b"] == "ann" and p["fault_level"] == level}  # fmt: skip
     rate = {(r["human"], r["id"], r["controller"]): r["success_rate"] for r in m["rows"]
-            if r.get("train_seed") in ("", "all", None) and r.get("fault_level", 0) == min(
-                q.get("fault_level", 0) for q in m["rows"])}  # fmt: skip
+            if r.get("train_seed") in ("", "all", None)
+            and r.get("fault_level", 0) == level}  # fmt: skip
     verdict = {(c["person"], c["id"]): c["verdict"] for c in m.get("claims", [])
                if c["controller"] == "ddqn" and c["comparator"] == "ann"
                and c["measure"] == "cost_trial"}  # fmt: skip
