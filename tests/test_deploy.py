@@ -18,7 +18,7 @@ def test_sim_deploy_keeps_125_hz_parks_and_writes_a_trial(intent_checkpoint, tmp
             "id=4",
             "robot=sim",
             f"intent.checkpoint={intent_checkpoint}",
-            "deploy.duration=5",
+            "deploy.duration=8",  # parks in ~4 s; the margin is for a loaded machine
             # on this shared VM the hypervisor deschedules the CPU for 5-70 ms ~2 % of ticks,
             # SCHED_FIFO or not (README): the watchdog is loosened and missed deadlines are
             # bounded rather than required zero
@@ -45,7 +45,7 @@ def test_watchdog_stops_when_the_sensor_goes_silent(tmp_path):
             "id=6",
             "robot=sim",
             "sensor.silent_after=0.5",
-            "deploy.duration=5",
+            "deploy.duration=8",  # parks in ~4 s; the margin is for a loaded machine
             "deploy.watchdog=0.25",
         ]
     )

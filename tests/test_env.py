@@ -179,7 +179,7 @@ def test_running_reward_charges_the_sums_since_the_start():
 
 
 # ------------------------------------------------------------------ as TorchRL users expect
-def test_make_env_without_a_batch_size_is_a_single_env_for_torchrls_recipes():
+def test_make_env_without_a_batch_size_is_a_single_env_for_torchrls_recipes(intent_checkpoint):
     """batch_size=[]: ObservationNorm.init_stats and a Collector with the sota spec run as
     TorchRL's DQN example writes them."""
     from torchrl.collectors import Collector
@@ -187,8 +187,8 @@ def test_make_env_without_a_batch_size_is_a_single_env_for_torchrls_recipes():
     from torchrl.envs import ObservationNorm, TransformedEnv
     from torchrl.modules import MLP, QValueActor
 
-    cfg = comanip.prepare(comanip.compose(["agent=ann", "id=4"]))
-    env = comanip.make_env(cfg, seed=0)
+    cfg = comanip.compose(["agent=ann", "id=4", f"intent.checkpoint={intent_checkpoint}"])
+    env = comanip.make_env(cfg, seed=0, prepare=True)
     assert env.batch_size == torch.Size([]) and env.action_spec.shape == torch.Size([])
     check_env_specs(env)
     env = TransformedEnv(env, ObservationNorm(in_keys=["obs"], standard_normal=True))

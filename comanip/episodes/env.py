@@ -188,6 +188,11 @@ class CoManipEnv(EnvBase):
 
     # ------------------------------------------------------------------ reset
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        with torch.inference_mode():  # see _step
+            return self._start(tensordict).clone()
+
+    def _start(self, tensordict: TensorDictBase | None) -> TensorDictBase:
+        """Start the episodes that ``tensordict["_reset"]`` names (all without it)."""
         mask = torch.ones(self.n, dtype=torch.bool)
         if tensordict is not None and "_reset" in tensordict:
             mask = tensordict["_reset"].reshape(self.n).clone()
@@ -251,6 +256,13 @@ class CoManipEnv(EnvBase):
 
     # ------------------------------------------------------------------ step
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        # a tick is ~370 tiny tensor ops: without autograd's bookkeeping each costs ~20 % less;
+        # the clone hands the caller ordinary tensors, which it may change in place
+        with torch.inference_mode():
+            return self._decide(tensordict).clone()
+
+    def _decide(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """One decision: the multiplier the action picks, held for ``decision_ticks`` ticks."""
         sim = plain(self.sim)  # the chunk's ticks index plain dicts: a TensorDict's get/set
         action = tensordict["action"].reshape(self.n).long()
         sim["multiplier"] = self.multipliers[action]
