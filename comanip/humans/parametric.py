@@ -168,7 +168,7 @@ class ParametricHuman(TensorDictModuleBase):
         s["F_cmd"] = F_cmd
         F = F_cmd + self._motor_noise(s, p, F_cmd, gen) + self._tremor(s, p, td["tick"])
         limit = p["force_limit"]
-        td["F_h"] = torch.maximum(torch.minimum(F, limit), -limit)
+        td["F_h"] = F.clamp(-limit, limit)
         return td
 
     def _seen(self, s: TensorDictBase, x, v, tick) -> tuple[torch.Tensor, torch.Tensor]:
@@ -206,8 +206,8 @@ class ParametricHuman(TensorDictModuleBase):
             T = torch.where(redo, p["correction_time"], T)
             s["plan_T"] = T
             rate = torch.where(redo, 1.0 / T, rate)
-            phase = torch.where(redo, torch.zeros_like(phase), phase)
-            idle = torch.where(redo, torch.zeros_like(idle), idle)
+            phase = torch.where(redo, 0.0, phase)
+            idle = torch.where(redo, 0.0, idle)
         s["plan_s"] = phase
         s["plan_idle"] = idle
         pos, vel, acc = min_jerk(phase)

@@ -58,12 +58,6 @@ class ShieldLimits:
     enabled: bool = True
 
 
-def hold_last_good(x: torch.Tensor, last: torch.Tensor, limit: float) -> torch.Tensor:
-    """``x`` where it is finite and within ``limit``, else ``last``."""
-    ok = torch.isfinite(x) & (x.abs() <= limit)
-    return torch.where(ok, x, last)
-
-
 class Shield:
     """Batched and stateless apart from ``state`` (a TensorDict the caller keeps)."""
 
@@ -93,9 +87,8 @@ class Shield:
 
     def _latch(self, state: TensorDict, breach: torch.Tensor, reason: int) -> None:
         new = breach & ~state["stop"]
-        state["stops"] += new.long()
-        state["reason"] = torch.where(new, torch.full_like(state["reason"], reason),
-                                      state["reason"])  # fmt: skip
+        state["stops"] += new
+        state["reason"] = torch.where(new, reason, state["reason"])
         state["stop"] = state["stop"] | breach
 
     def __call__(self, state: TensorDict, G_des: torch.Tensor, F_h: torch.Tensor,
@@ -106,25 +99,24 @@ class Shield:
         if not L.enabled:
             return G_des, state["stop"]
         G_prev = state["G"]
-        fault = ~torch.isfinite(F_h) | ~torch.isfinite(v)
-        fault |= (F_h.abs() > L.force_range) | (v.abs() > L.velocity_range)
+        v_abs = v.abs()
+        ok = (F_h.abs() <= L.force_range) & (v_abs <= L.velocity_range)  # NaN and inf fail
+        fault = ~ok
         step = L.fault_ramp * L.dt
         toward_nom = G_prev + (L.G_nom - G_prev).clamp(-step, step)
-        wanted = torch.where(torch.isfinite(G_des), G_des, G_prev)
+        finite = torch.isfinite(G_des)
+        wanted = torch.where(finite, G_des, G_prev)
         G = torch.where(fault, toward_nom, wanted).clamp(L.G_min, L.G_max)
-        G = torch.minimum(
-            torch.maximum(G, G_prev - L.rate_limit * L.dt), G_prev + L.rate_limit * L.dt
-        )
+        G = G.clamp(G_prev - L.rate_limit * L.dt, G_prev + L.rate_limit * L.dt)
         if L.passivity_rate > 0:
-            v_safe = torch.where(fault, torch.full_like(v, math.inf), v)  # unknown: moving
+            moving = fault | (v_abs > L.v_moving)  # a faulty speed is unknown: moving
             floor = G_prev * math.exp(-L.passivity_rate * L.dt)
-            G = torch.where(v_safe.abs() > L.v_moving, torch.maximum(G, floor), G)
-        self._latch(state, ~fault & (v.abs() > L.v_limit), VELOCITY)
-        state["fault_run"] = torch.where(fault, state["fault_run"] + 1,
-                                         torch.zeros_like(state["fault_run"]))  # fmt: skip
+            G = torch.where(moving, torch.maximum(G, floor), G)
+        self._latch(state, ok & (v_abs > L.v_limit), VELOCITY)
+        state["fault_run"] = torch.where(fault, state["fault_run"] + 1, 0)
         self._latch(state, state["fault_run"] > L.max_fault_ticks, SENSOR)
-        state["clips"] += (~fault & ((G - G_des).abs() > 1e-6) | ~torch.isfinite(G_des)).long()
-        state["faults"] += fault.long()
+        state["clips"] += (ok & ((G - G_des).abs() > 1e-6)) | ~finite
+        state["faults"] += fault
         state["fault"] = fault
         state["G"] = G
         return G, state["stop"]
@@ -132,10 +124,11 @@ class Shield:
     def admit(self, state: TensorDict, F_h: torch.Tensor) -> torch.Tensor:
         """The force that may enter the admittance this tick (see the module docstring)."""
         L = self.limits
-        F = hold_last_good(F_h, state["F_adm"], L.force_range)
+        F_abs = F_h.abs()
+        F = torch.where(F_abs <= L.force_range, F_h, state["F_adm"])  # else the last good one
         state["F_adm"] = F
-        if L.enabled:
-            self._latch(state, torch.isfinite(F_h) & (F_h.abs() > L.force_range), FORCE)
+        if L.enabled:  # finite but beyond the range
+            self._latch(state, (F_abs > L.force_range) & (F_abs < math.inf), FORCE)
         return F
 
     def command(self, state: TensorDict, v_ref: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -144,10 +137,10 @@ class Shield:
         bad = ~torch.isfinite(v_ref)
         breach = bad
         if self.limits.enabled:  # with the shield off only non-finite commands stop
-            breach = bad | (v_ref.abs() > self.limits.v_limit)
+            breach = ~(v_ref.abs() <= self.limits.v_limit)  # NaN and inf compare False
         self._latch(state, breach, COMMAND)
         stop = state["stop"]
-        return torch.where(stop | bad, torch.zeros_like(v_ref), v_ref), stop
+        return torch.where(stop | bad, 0.0, v_ref), stop
 
 
 def stop_reason(state: TensorDict, i: int = 0) -> str:
