@@ -30,15 +30,15 @@ def test_recipes_use_only_the_public_api(name):
     assert ours and ours <= PUBLIC, ours
 
 
-def test_torchrl_recipe_trains(capsys):
+def test_torchrl_recipe_trains(capsys, intent_checkpoint):
     out = load("torchrl_dqn").main(["--frames", "200", "--batch", "100", "--norm-steps", "20",
-                                    "id=4"])  # fmt: skip
+                                    "id=4", f"intent.checkpoint={intent_checkpoint}"])  # fmt: skip
     assert out["decisions"] == 200
     assert out["returns"] and all(r < 0 for r in out["returns"])  # costs: negative returns
     assert "decisions, mean return" in capsys.readouterr().out
 
 
-def test_sb3_recipe_trains():
+def test_sb3_recipe_trains(intent_checkpoint):
     pytest.importorskip("stable_baselines3")
-    out = load("sb3_dqn").main(["--steps", "100", "id=4"])
+    out = load("sb3_dqn").main(["--steps", "100", "id=4", f"intent.checkpoint={intent_checkpoint}"])
     assert out["return"] < 0 and isinstance(out["parked"], bool)

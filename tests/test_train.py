@@ -95,14 +95,18 @@ def test_resume_gives_the_same_parameters_as_one_run(tiny, tmp_path):
 
 @pytest.mark.parametrize("precision", PRECISIONS)
 def test_same_seed_trains_the_same_parameters_another_seed_differs(tiny, tmp_path, precision):
-    for name, seed in (("a", 0), ("b", 0), ("c", 1)):
+    # another seed differing is a property of the seeding, not of the precision: once, in fp32
+    runs = (("a", 0), ("b", 0), ("c", 1)) if precision == "fp32" else (("a", 0), ("b", 0))
+    for name, seed in runs:
         run(tiny("agent.episodes=10", "train.eval_every=0", f"seed={seed}",
                  f"agent.precision={precision}"), tmp_path / name)  # fmt: skip
-    sa, sb, sc = (load_checkpoint(tmp_path / n / "checkpoints" / "final.pt", "agent")[0]
-                  for n in "abc")  # fmt: skip
+    states = {n: load_checkpoint(tmp_path / n / "checkpoints" / "final.pt", "agent")[0]
+              for n, _ in runs}  # fmt: skip
+    sa, sb = states["a"], states["b"]
     weights = [k for k in sa if k.startswith("policy/")]
-    assert all(torch.equal(sa[k], sb[k]) for k in weights)
-    assert any(not torch.equal(sa[k], sc[k]) for k in weights)
+    assert weights and all(torch.equal(sa[k], sb[k]) for k in weights)
+    if "c" in states:
+        assert any(not torch.equal(sa[k], states["c"][k]) for k in weights)
     ma, mb = (json.loads((tmp_path / n / "train_metrics.json").read_text()) for n in "ab")
     assert ma["final_eval"] == mb["final_eval"]
 
