@@ -31,6 +31,7 @@ USE_ONLY = {"key": "use"}  # not the fitted model of its section, but what is bu
 # a field added after artifacts were cached, whose default is the old behaviour: in the key
 # only when set to something else, so what was cached before it stays valid
 KEY_UNLESS_DEFAULT = {"key": "fit", "unless_default": True}
+USE_UNLESS_DEFAULT = {"key": "use", "unless_default": True}  # the same, for a USE_ONLY field
 
 
 class ConfigError(UserError):

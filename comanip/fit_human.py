@@ -25,9 +25,11 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     from comanip.stages.resolve import prepare
 
     # the estimator too: the report checks the person under the adaptive gains it drives
-    cfg = derive(with_cvae(cfg), intent=switched_on(cfg.intent))
+    cfg = prepare(derive(with_cvae(cfg), intent=switched_on(cfg.intent)), skip=("agent",),
+                  store=True)  # fmt: skip
+    # the held-out people's own trials; the same estimator, scalers and person as resolved here
     held = prepare(heldout_config(cfg), skip=("human", "agent"), store=True)
-    return report(prepare(cfg, skip=("agent",), store=True), run_dir, held)
+    return report(cfg, run_dir, held)
 
 
 @hydra.main(config_path=CONF_PATH, config_name="config", version_base="1.3")

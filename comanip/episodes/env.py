@@ -280,10 +280,10 @@ class CoManipEnv(EnvBase):
             a = active.float()
             P += dP * a
             J += dJ * a
-            self.chunk[:, j, 0] = sim["v_sensed"]  # the agent sees what the sensors say
-            self.chunk[:, j, 1] = sim["F_sensed"]
-            self.chunk[:, j, 2] = sim["G_H"]
-            self.chunk[:, j, 3] = sim["K_HII"]
+            # the agent sees what the sensors say (OBS_CHANNELS' order)
+            self.chunk[:, j] = torch.stack(
+                (sim["v_sensed"], sim["F_sensed"], sim["G_H"], sim["K_HII"]), -1
+            )
         sim["effort"] += P
         sim["jerk"] += J
         if self.reward.running:  # the sums since the episode's start, not the chunk's own

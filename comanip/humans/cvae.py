@@ -30,7 +30,16 @@ from comanip.artifacts.checkpoints import (
     resolved,
 )
 from comanip.artifacts.keys import digest, section_key
-from comanip.config import NOT_IN_KEY, USE_ONLY, require, require_positive, schema
+from comanip.config import (
+    KEY_UNLESS_DEFAULT,
+    NOT_IN_KEY,
+    USE_ONLY,
+    USE_UNLESS_DEFAULT,
+    ConfigError,
+    require,
+    require_positive,
+    schema,
+)
 
 CHANNELS = ("F_h", "v", "G_H", "d2t")
 SHAPE_KEYS = (
@@ -41,6 +50,7 @@ SHAPE_KEYS = (
     "hidden",
     "condition_on_id",
     "condition_on_gain",
+    "subject_dim",
 )
 
 
@@ -93,13 +103,20 @@ class CVAE(nn.Module):
     """Encoder + decoder + the normalizer of the four channels (buffers)."""
 
     def __init__(self, window: int, channels: list[int], kernel: int, latent: int, hidden: int,
-                 condition_on_id: bool = True, condition_on_gain: bool = False):  # fmt: skip
+                 condition_on_id: bool = True, condition_on_gain: bool = False,
+                 n_subjects: int = 0, subject_dim: int = 0):  # fmt: skip
         super().__init__()
         self.window = window
         self.condition_on_id = condition_on_id
         self.condition_on_gain = condition_on_gain
         self.encoder = Encoder(window, channels, kernel, latent)
-        self.decoder = Decoder(latent, hidden, 1 + int(condition_on_id) + int(condition_on_gain))
+        n_condition = 1 + int(condition_on_id) + int(condition_on_gain) + subject_dim
+        self.decoder = Decoder(latent, hidden, n_condition)
+        # subject identity (docs/models.md): one learned vector per training subject, part of
+        # the decoder's condition; small at the start, so the fit begins at the average person
+        self.subjects = nn.Embedding(n_subjects, subject_dim) if subject_dim else None
+        if self.subjects is not None:
+            nn.init.normal_(self.subjects.weight, std=0.1)
         self.register_buffer("mean", torch.zeros(len(CHANNELS)))
         self.register_buffer("std", torch.ones(len(CHANNELS)))
 
@@ -115,36 +132,45 @@ class CVAE(nn.Module):
         """Normalized decoder output -> N."""
         return y * self.std[0] + self.mean[0]
 
-    def condition(self, d2t: torch.Tensor, fitts_id: torch.Tensor,
-                  gain: torch.Tensor) -> torch.Tensor:  # fmt: skip
-        """Decoder condition ``[..., n]`` from raw d2t, ID (broadcast) and gain."""
+    def condition(self, d2t: torch.Tensor, fitts_id: torch.Tensor, gain: torch.Tensor,
+                  person: torch.Tensor | None = None) -> torch.Tensor:  # fmt: skip
+        """Decoder condition ``[..., n]`` from raw d2t, ID (broadcast), gain and, with subject
+        identity, the person's vector ``[B, subject_dim]`` (broadcast over time)."""
         parts = [((d2t - self.mean[3]) / self.std[3])[..., None]]
         if self.condition_on_id:
             parts.append((fitts_id - 5.0).expand_as(d2t)[..., None])
         if self.condition_on_gain:
             parts.append(((gain - self.mean[2]) / self.std[2])[..., None])
+        if self.subjects is not None:
+            ones = (1,) * (d2t.dim() - 1)
+            parts.append(person.reshape(len(person), *ones, -1).expand(*d2t.shape, -1))
         return torch.cat(parts, -1)
 
+    def person(self, subject: torch.Tensor | None) -> torch.Tensor | None:
+        """The learned vectors of training subjects (indices); None without identity."""
+        return None if self.subjects is None else self.subjects(subject)
+
     def forward(self, windows: torch.Tensor, d2t: torch.Tensor, fitts_id: torch.Tensor,
-                noise: torch.Tensor | None = None):  # fmt: skip
+                noise: torch.Tensor | None = None, person: torch.Tensor | None = None):  # fmt: skip
         """Teacher-forced run over whole sequences.
 
         ``windows`` [B, T, window, 4] raw, ``d2t`` [B, T] raw, ``fitts_id`` [B, 1] -> (force
         [B, T] normalized, mu, logvar). ``noise`` draws z = mu + sigma noise; None uses mu.
+        ``person`` [B, subject_dim]: whose trials they are (with subject identity).
         """
         mu, logvar = self.encoder(self.normalize(windows))
         z = mu if noise is None else mu + torch.exp(0.5 * logvar) * noise
-        y, _ = self.decoder(z, self.condition(d2t, fitts_id, windows[..., -1, 2]))
+        y, _ = self.decoder(z, self.condition(d2t, fitts_id, windows[..., -1, 2], person))
         return y, mu, logvar
 
 
-def step(model: CVAE, window, h, c, latest, d2t, fitts_id, noise_scale, eps):
+def step(model: CVAE, window, h, c, latest, d2t, fitts_id, noise_scale, eps, person=None):
     """One tick of the person, functionally (usable with gradients): push ``latest`` [B, 4]
     into ``window``, encode, draw z, advance the LSTM; returns (force N, window, h, c)."""
     window = torch.cat((window[:, 1:], latest[:, None]), 1)
     mu, _ = model.encoder(model.normalize(window))
     z = mu if eps is None else mu + noise_scale[:, None] * eps
-    cond = model.condition(d2t, fitts_id, latest[:, 2])
+    cond = model.condition(d2t, fitts_id, latest[:, 2], person)
     y, (h, c) = model.decoder(z[:, None], cond[:, None], (h, c))
     return model.force(y[:, 0]), window, h, c
 
@@ -199,26 +225,30 @@ class CVAEHuman(TensorDictModuleBase):
     in_keys = ["x", "v", "G_H", "F_h", "human"]
     out_keys = ["F_h", "human"]
 
-    def __init__(self, model: CVAE, D: float, xi_0: float, xi_lambda: float, force_limit: float):
+    def __init__(self, model: CVAE, D: float, xi_0: float, xi_lambda: float, force_limit: float,
+                 people: torch.Tensor | None = None):  # fmt: skip
         super().__init__()
         self.model = model.eval()
         self.D = D
         self.xi_0, self.xi_lambda = xi_0, xi_lambda
         self.force_limit = force_limit
         self.hidden = model.decoder.lstm.hidden_size
-        self.n_subjects = 1  # one (stochastic) person (comanip.humans.base.Person)
+        # the people it can be: rows of ``people`` (subject identity, see ``people``), else one
+        # (stochastic) average person (comanip.humans.base.Person)
+        self.people = people
+        self.n_subjects = 1 if people is None else len(people)
 
     def initial_state(self, batch: int) -> TensorDict:
-        return TensorDict(
-            {
-                "window": torch.zeros(batch, self.model.window, len(CHANNELS)),
-                "h": torch.zeros(batch, self.hidden),
-                "c": torch.zeros(batch, self.hidden),
-                "G_prev": torch.ones(batch),  # the gain of the last tick (the window's latest)
-                "id": torch.full((batch,), 6.0),
-            },
-            batch_size=[batch],
-        )
+        state = {
+            "window": torch.zeros(batch, self.model.window, len(CHANNELS)),
+            "h": torch.zeros(batch, self.hidden),
+            "c": torch.zeros(batch, self.hidden),
+            "G_prev": torch.ones(batch),  # the gain of the last tick (the window's latest)
+            "id": torch.full((batch,), 6.0),
+        }
+        if self.people is not None:
+            state["person"] = self.people[torch.zeros(batch, dtype=torch.long)]
+        return TensorDict(state, batch_size=[batch])
 
     def reset(self, state, mask, subject, fitts_id, G_H0, gen, x0) -> None:
         if not bool(mask.any()):
@@ -231,6 +261,8 @@ class CVAEHuman(TensorDictModuleBase):
         state["c"][mask] = 0.0
         state["G_prev"][mask] = G_H0
         state["id"][mask] = fitts_id.float()
+        if self.people is not None:
+            state["person"][mask] = self.people[subject]
 
     @torch.no_grad()
     def forward(self, td: TensorDictBase, gen: torch.Generator | None = None) -> TensorDictBase:
@@ -242,7 +274,7 @@ class CVAEHuman(TensorDictModuleBase):
         eps = torch.randn(len(d2t), self.model.decoder.latent, generator=gen)
         F, s["window"], h, c = step(
             self.model, s["window"], s["h"][None], s["c"][None], latest, d2t, s["id"],
-            xi(d2t, self.xi_0, self.xi_lambda), eps,
+            xi(d2t, self.xi_0, self.xi_lambda), eps, s.get("person"),
         )  # fmt: skip
         s["h"], s["c"] = h[0], c[0]
         td["F_h"] = F.clamp(-self.force_limit, self.force_limit)
@@ -260,23 +292,51 @@ def cache_path(cfg: DictConfig, data_hash: str) -> Path:
     return Path(cfg.paths.cache) / "human" / f"cvae-{key}.pt"
 
 
-def build(conf: dict) -> CVAE:
+def build(conf: dict, n_subjects: int = 0) -> CVAE:
+    """The model of a fit's settings; ``n_subjects``: how many people its data has (used with
+    ``subject_dim`` > 0)."""
     return CVAE(conf["window"], list(conf["channels"]), conf["kernel"], conf["latent"],
                 conf["hidden"], bool(conf.get("condition_on_id", True)),
-                bool(conf.get("condition_on_gain", False)))  # fmt: skip
+                bool(conf.get("condition_on_gain", False)), n_subjects,
+                int(conf.get("subject_dim", 0)))  # fmt: skip
 
 
 def load_cvae(path: str | Path, cfg: DictConfig | None = None) -> tuple[CVAE, dict]:
     state, manifest = load_checkpoint(path, "human")
     conf = manifest["config"]
-    if cfg is not None:
-        check_matches("human", manifest, {k: _plain(cfg.human[k]) for k in SHAPE_KEYS})
-    model = build(conf)
+    if cfg is not None:  # a fit at subject_dim's default does not record it
+        check_matches("human", {"config": {"subject_dim": 0, **conf}},
+                      {k: _plain(cfg.human[k]) for k in SHAPE_KEYS})  # fmt: skip
+    model = build(conf, len(manifest.get("subjects", [])))
     try:
         model.load_state_dict(state)
     except RuntimeError as err:
         raise CheckpointError(f"human checkpoint {path} does not fit its config: {err}") from None
     return model.eval(), manifest
+
+
+def people(model: CVAE, subject: str, count: int, seed: int) -> torch.Tensor | None:
+    """The vectors of the people the learned person is (``human.subject``): ``random``, new
+    people drawn from a normal fitted to the training subjects' vectors (``count`` of them,
+    seeded); ``panel``, the training subjects; ``K``, training subject K alone. None for a
+    model without subject identity (one average person), where only ``random`` is accepted."""
+    if model.subjects is None:
+        if subject != "random":
+            raise ConfigError("human.subject", f"'{subject}' needs a model fitted with subject "
+                              "identity (human.subject_dim > 0)")  # fmt: skip
+        return None
+    learned = model.subjects.weight.detach().clone()
+    if subject == "panel":
+        return learned
+    if subject == "random":
+        cov = torch.cov(learned.T).reshape(learned.shape[1], -1)
+        cov = cov + 1e-6 * torch.eye(len(cov))  # fewer subjects than dimensions: still valid
+        draws = torch.randn(count, learned.shape[1], generator=torch.Generator().manual_seed(seed))
+        return learned.mean(0) + draws @ torch.linalg.cholesky(cov).T
+    k = int(subject)
+    if not 0 <= k < len(learned):
+        raise ConfigError("human.subject", f"the model has subjects 0-{len(learned) - 1}, got {k}")
+    return learned[k : k + 1]
 
 
 def learned(cfg: DictConfig) -> bool:
@@ -312,6 +372,14 @@ class CVAEHumanConfig:
     hidden: int = 32  # LSTM
     condition_on_id: bool = True  # the decoder also sees the task's ID (besides d2t)
     condition_on_gain: bool = True  # ... and the gain G_H it last felt
+    # subject identity (ours, docs/models.md): a learned vector of this size per training
+    # subject in the decoder's condition; 0: one average person, as in the thesis
+    subject_dim: int = field(default=0, metadata=KEY_UNLESS_DEFAULT)
+    # whom it simulates with identity: random (new people from the subjects' spread), panel
+    # (the training subjects) or K (subject K alone)
+    subject: str = field(default="random", metadata=USE_UNLESS_DEFAULT)
+    people: int = field(default=50, metadata=USE_UNLESS_DEFAULT)  # new people 'random' draws
+    people_seed: int = field(default=0, metadata=USE_UNLESS_DEFAULT)
     kl_weight: float = 0.01  # on normalized force; 1 (Eq. 2.8 read literally) collapses z
     force_input_noise: float = 0.5  # sd added to the encoder's force channel in training
     slow_weight: float = 1.0  # loss weight of ticks with |v| < 0.03 m/s (parking) vs moving
@@ -350,8 +418,14 @@ class CVAEHumanConfig:
         require(self.xi_0 >= 0, "xi_0", "must be >= 0")
         require_positive(self, "xi_lambda")
         require(0 < self.train_fraction < 1, "train_fraction", "must be in (0, 1)")
+        require(self.subject_dim >= 0, "subject_dim", "must be >= 0")
+        require(self.subject in ("random", "panel") or str(self.subject).isdigit(), "subject",
+                f"random, panel or a subject's index, got '{self.subject}'")  # fmt: skip
+        require_positive(self, "people")
 
     def build(self, cfg: DictConfig, dt: float) -> CVAEHuman:
         """The learned person; ``human.checkpoint`` must be a path (resolved at the top)."""
         model, _ = load_cvae(resolved(self.checkpoint, "human.checkpoint"), cfg)
-        return CVAEHuman(model, float(cfg.task.D), self.xi_0, self.xi_lambda, self.force_limit)
+        who = people(model, str(self.subject), int(self.people), int(self.people_seed))
+        return CVAEHuman(model, float(cfg.task.D), self.xi_0, self.xi_lambda, self.force_limit,
+                         who)  # fmt: skip

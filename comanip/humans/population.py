@@ -29,8 +29,9 @@ SHARED = ("x", "v", "G_H", "F_h", "tick")  # what the members read from the env'
 class PopulationHuman(TensorDictModuleBase):
     """The learned person or one of the panel's people, drawn per episode.
 
-    ``subject`` (the env's) picks the panel's person when the parametric member is drawn;
-    the learned person is one stochastic person whatever the subject."""
+    ``subject`` (the env's) picks each member's person, modulo how many it has: the panel's
+    people, and the learned person's (one average person, or its people with subject
+    identity)."""
 
     in_keys = ["x", "v", "G_H", "F_h", "tick", "human"]
     out_keys = ["F_h", "human"]
@@ -39,7 +40,7 @@ class PopulationHuman(TensorDictModuleBase):
         super().__init__()
         self.members = {"cvae": learned, "parametric": panel}
         self.cvae_weight = float(cvae_weight)
-        self.n_subjects = panel.n_subjects  # the panel's people index the subjects
+        self.n_subjects = max(learned.n_subjects, panel.n_subjects)
 
     def initial_state(self, batch: int) -> TensorDict:
         state = {name: m.initial_state(batch) for name, m in self.members.items()}
@@ -53,7 +54,7 @@ class PopulationHuman(TensorDictModuleBase):
         learned = torch.rand(n, generator=gen) < self.cvae_weight
         state["member"][mask] = torch.where(learned, 0, 1)
         for name, m in self.members.items():
-            m.reset(state[name], mask, subject, fitts_id, G_H0, gen, x0)
+            m.reset(state[name], mask, subject % m.n_subjects, fitts_id, G_H0, gen, x0)
 
     def forward(self, td: TensorDictBase, gen: torch.Generator | None = None) -> TensorDictBase:
         s = td["human"]

@@ -35,6 +35,8 @@ from comanip.humans.cvae import (
     cvae_part,
     fit_settings,
     kl_divergence,
+    load_cvae,
+    people,
     step,
 )
 from comanip.intent.estimator import NoIntentConfig
@@ -48,6 +50,9 @@ from comanip.utils import EarlyStopping, seed_everything, write_json
 log = logging.getLogger(__name__)
 COMPARED = ("F_ave", "movement_time", "effort")  # within 20 % of the data
 ALSO = ("v_ave", "jerk", "success")
+# subject identity: per cell, the sd over people of their means within 30 % of the panel's;
+# one person's trial-to-trial sd within a factor 3 of a subject's (the diversity floor)
+BETWEEN_BAND, WITHIN_FACTOR = 0.30, 3.0
 
 
 # --------------------------------------------------------------------------- data
@@ -86,9 +91,10 @@ def split(idx: list[int], fraction: float, seed: int) -> tuple[list[int], list[i
 
 
 # --------------------------------------------------------------------------- training
-def losses(model, seqs, ids, window, force_noise=0.0, gen=None, slow_weight=1.0):
+def losses(model, seqs, ids, window, force_noise=0.0, gen=None, slow_weight=1.0, subjects=None):
     """(reconstruction MSE, KL) over a batch of trials; ``gen`` given: training (z sampled,
-    noise on the encoder's force channel against exposure bias)."""
+    noise on the encoder's force channel against exposure bias); ``subjects``: the trials'
+    subject indices (with subject identity)."""
     windows, d2t, target, mask = batch_tensors(seqs, window)
     fitts_id = torch.tensor(ids, dtype=torch.float32)[:, None]
     noise = None
@@ -98,7 +104,7 @@ def losses(model, seqs, ids, window, force_noise=0.0, gen=None, slow_weight=1.0)
             jitter = torch.randn(windows.shape[:-1], generator=gen) * force_noise * model.std[0]
             windows = windows.clone()
             windows[..., 0] += jitter
-    y, mu, logvar = model(windows, d2t, fitts_id, noise)
+    y, mu, logvar = model(windows, d2t, fitts_id, noise, _person(model, subjects))
     t = (target - model.mean[0]) / model.std[0]
     m = mask.float()
     if slow_weight != 1.0:  # parking: small corrective forces the MSE would otherwise ignore
@@ -107,6 +113,15 @@ def losses(model, seqs, ids, window, force_noise=0.0, gen=None, slow_weight=1.0)
     recon = ((y - t) ** 2 * m).sum() / m.sum()
     kl = (kl_divergence(mu, logvar) * m).sum() / m.sum()
     return recon, kl
+
+
+def _person(model, subjects: list[int] | None) -> torch.Tensor | None:
+    return None if subjects is None else model.person(torch.tensor(subjects))
+
+
+def subject_index(store: TrialStore, trials: list[int]) -> dict:
+    """Each of the store's subjects (of ``trials``) -> an index of the model's subject vectors."""
+    return {s: k for k, s in enumerate(sorted({store.trials[i]["subject"] for i in trials}))}
 
 
 def fit_model(
@@ -122,20 +137,25 @@ def fit_model(
         raise ValueError("human: the store needs fixed-gain trials (min/nom/max) to fit the C-VAE")
     train_idx, val_idx = split(fixed, float(h.train_fraction), int(h.fit_seed))
     torch.manual_seed(int(h.fit_seed))
-    model = build(fit_settings(cfg))
+    index = subject_index(store, fixed)
+    model = build(fit_settings(cfg), len(index))
     seqs = {i: trial_channels(store, i) for i in fixed}
     ids = {i: float(store.trials[i]["id"]) for i in fixed}
+    subj = None  # each trial's subject index, with subject identity
+    if model.subjects is not None:
+        subj = {i: index[store.trials[i]["subject"]] for i in fixed}
     stacked = torch.cat([seqs[i] for i in train_idx])
     model.mean.copy_(stacked.mean(0))
     model.std.copy_(stacked.std(0).clamp_min(1e-6))
-    history = teacher_forcing(h, model, seqs, ids, train_idx, val_idx, progress)
+    history = teacher_forcing(h, model, seqs, ids, train_idx, val_idx, progress, subj)
     rollout_history = []
     if int(h.rollout_epochs) > 0:
-        rollout_history = finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress)
+        rollout_history = finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress,
+                                               subj)  # fmt: skip
     model.eval()
     with torch.no_grad():
         v_recon, v_kl = losses(model, [seqs[i] for i in val_idx], [ids[i] for i in val_idx],
-                               int(h.window))  # fmt: skip
+                               int(h.window), subjects=_pick(subj, val_idx))  # fmt: skip
     metrics = {
         "val_recon_mse_normalized": float(v_recon),
         "val_recon_rmse_N": float(torch.sqrt(v_recon) * model.std[0]),
@@ -148,6 +168,8 @@ def fit_model(
         "rollout_history": rollout_history,
     }
     manifest = fit_manifest(cfg, model, store, metrics)
+    if model.subjects is not None:  # whose vector is which (store subject ids, by index)
+        manifest["subjects"] = sorted(index, key=index.get)
     if cache_to is not None:  # its metrics beside it, whoever asked for the fit
         write_json(Path(cache_to).with_suffix(".json"), metrics)
         save_checkpoint(cache_to, "human", model.state_dict(), manifest)
@@ -155,8 +177,13 @@ def fit_model(
     return model, metrics
 
 
+def _pick(subj: dict | None, idx: list[int]) -> list[int] | None:
+    return None if subj is None else [subj[i] for i in idx]
+
+
 def teacher_forcing(h: DictConfig, model, seqs: dict, ids: dict, train_idx: list[int],
-                    val_idx: list[int], progress: bool) -> list[dict]:  # fmt: skip
+                    val_idx: list[int], progress: bool,
+                    subj: dict | None = None) -> list[dict]:  # fmt: skip
     """Epochs of teacher-forced ELBO steps with early stopping on the validation trials; the
     best epoch's weights are restored. Returns the per-epoch validation history."""
     opt = torch.optim.Adam(model.parameters(), lr=float(h.lr))
@@ -172,8 +199,8 @@ def teacher_forcing(h: DictConfig, model, seqs: dict, ids: dict, train_idx: list
         model.train()
         for b in torch.randperm(len(batches), generator=gen).tolist():
             recon, kl = losses(model, [seqs[i] for i in batches[b]], [ids[i] for i in batches[b]],
-                               window, float(h.force_input_noise), gen,
-                               float(h.slow_weight))  # fmt: skip
+                               window, float(h.force_input_noise), gen, float(h.slow_weight),
+                               _pick(subj, batches[b]))  # fmt: skip
             opt.zero_grad()
             (recon + klw * kl).backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -181,7 +208,7 @@ def teacher_forcing(h: DictConfig, model, seqs: dict, ids: dict, train_idx: list
         model.eval()
         with torch.no_grad():
             v_recon, v_kl = losses(model, [seqs[i] for i in val_idx], [ids[i] for i in val_idx],
-                                   window)  # fmt: skip
+                                   window, subjects=_pick(subj, val_idx))  # fmt: skip
         history.append({"epoch": epoch, "val_recon": float(v_recon), "val_kl": float(v_kl)})
         bar.set_postfix(recon=f"{float(v_recon):.4f}", kl=f"{float(v_kl):.3f}")
         if stopper.step(float(v_recon + klw * v_kl), model):
@@ -215,7 +242,7 @@ def cached_metrics(path: Path) -> dict:
 
 # --------------------------------------------------------------------------- closed loop
 def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: float,
-                 velocity_weight: float = 0.0):  # fmt: skip
+                 velocity_weight: float = 0.0, subjects: list[int] | None = None):  # fmt: skip
     """Free-running loss: the person drives the (differentiable) plant from rest at each
     trial's gain; the simulated cart must follow the recorded one and stay where it parked.
 
@@ -251,10 +278,11 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
     x = torch.zeros(B)
     v = torch.zeros(B)
     xs, vs, Fs = [], [], []
+    person = _person(model, subjects)
     for _ in range(T):
         d2t = D - x
         latest = torch.stack((F, v, G, d2t), -1)
-        F, win, h, c = step(model, win, h, c, latest, d2t, fitts_id, None, None)
+        F, win, h, c = step(model, win, h, c, latest, d2t, fitts_id, None, None, person)
         x, v, _ = plant.step(state, F, G)
         xs.append(x)
         vs.append(v)
@@ -268,7 +296,8 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
     ).sum() / mask_F.sum()
 
 
-def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True) -> list[dict]:
+def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True,
+                         subj: dict | None = None) -> list[dict]:  # fmt: skip
     """A few epochs of free-running training after teacher forcing (``human.rollout_*``)."""
     from comanip.sim.plant import make_plant
 
@@ -290,7 +319,7 @@ def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True)
             idx = batches[b]
             loss = rollout_loss(model, plant, [seqs[i] for i in idx], [ids[i] for i in idx],
                                 int(h.window), extend, float(h.rollout_force_weight),
-                                float(h.rollout_velocity_weight))  # fmt: skip
+                                float(h.rollout_velocity_weight), _pick(subj, idx))  # fmt: skip
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -378,6 +407,7 @@ def fidelity_report(cfg: DictConfig, checkpoint: Path, store: TrialStore, out_di
         ]
     result = compare(sims, cells)
     result["diversity"] = diversity(cfg, checkpoint, store, episodes)
+    result["subjects"] = subject_spread(cfg, checkpoint, store, cells)
     fig_fidelity_profiles(profiles, data_profiles(store), FIXED,
                           out_dir / "fig_fidelity_profiles.png")  # fmt: skip
     fig_fidelity_metrics(result["cells"], (*COMPARED, "v_ave", "jerk", "success"),
@@ -403,6 +433,52 @@ def diversity(cfg: DictConfig, checkpoint: Path, store: TrialStore, episodes: in
         out[f"{k}_sd_data_within_subject"] = float(np.nanmean(
             [sd([t for t in data if t["subject"] == s], k) for s in subjects]))  # fmt: skip
     return out
+
+
+def _spread(rows: list[dict], key: str, people: list[int]) -> tuple[float, float]:
+    """(sd over people of their means, mean over people of their sd) of ``key``."""
+    groups = [np.array([r[key] for r in rows if r["subject"] == p], dtype=float) for p in people]
+    groups = [g[~np.isnan(g)] for g in groups]
+    groups = [g for g in groups if g.size > 1]
+    if len(groups) < 2:
+        return float("nan"), float("nan")
+    means = [g.mean() for g in groups]
+    return float(np.std(means, ddof=1)), float(np.mean([g.std(ddof=1) for g in groups]))
+
+
+def subject_spread(cfg: DictConfig, checkpoint: Path, store: TrialStore,
+                   cells: dict[tuple[str, int], list[dict]]) -> list[dict]:  # fmt: skip
+    """Between- and within-person spread per fixed-gain cell, the learned person's people
+    against the panel's subjects, each simulated person given as many episodes as a subject
+    has trials. One average person (no subject identity) is split into as many groups of
+    episodes as the panel has subjects: its "between" spread is then noise alone."""
+    rows, learned = [], _people_count(cfg, checkpoint)
+    for gain, fid in sorted(cells, key=lambda cell: (cell[1], FIXED.index(cell[0]))):
+        data = cells[(gain, fid)]
+        subjects = sorted({t["subject"] for t in data})
+        per_subject = max(2, round(len(data) / len(subjects)))
+        n_people = learned or len(subjects)
+        _, per = simulate(cfg, checkpoint, gain, fid, n_people * per_subject, int(cfg.seed) + 2)
+        if not learned:  # the average person: groups of episodes
+            per = [{**r, "subject": k % n_people} for k, r in enumerate(per)]
+        row = {"condition": gain, "id": fid, "people_sim": n_people, "subjects_data": len(subjects),
+               "episodes_per_person": per_subject}  # fmt: skip
+        for k in COMPARED:
+            b_sim, w_sim = _spread(per, k, list(range(n_people)))
+            b_data, w_data = _spread(data, k, subjects)
+            row.update({f"{k}_between_sd_sim": b_sim, f"{k}_between_sd_data": b_data,
+                        f"{k}_within_sd_sim": w_sim, f"{k}_within_sd_data": w_data})  # fmt: skip
+            row[f"{k}_between_ok"] = bool(abs(b_sim / b_data - 1.0) <= BETWEEN_BAND)
+            row[f"{k}_within_ok"] = bool(1 / WITHIN_FACTOR <= w_sim / w_data <= WITHIN_FACTOR)
+        rows.append(row)
+    return rows
+
+
+def _people_count(cfg: DictConfig, checkpoint: Path) -> int:
+    """How many distinct people the learned person is (0: one average person)."""
+    model, _ = load_cvae(checkpoint, cfg)
+    who = people(model, str(cfg.human.subject), int(cfg.human.people), int(cfg.human.people_seed))
+    return 0 if who is None else len(who)
 
 
 def data_profiles(store: TrialStore) -> dict[tuple[str, int], list[dict]]:
@@ -453,8 +529,21 @@ def run(cfg: DictConfig, run_dir: Path, held_cfg: DictConfig) -> dict:
                     for k in (*COMPARED, "success")
                 )
             )
+        print_subjects(part["subjects"])
     print_adaptive(report["adaptive_gains"])
     return report
+
+
+def print_subjects(rows: list[dict]) -> None:
+    print("  between-person sd of the means, simulated vs the panel's (* outside 30 %); "
+          "within-person sd ratio (* outside a factor 3):")  # fmt: skip
+    for r in rows:
+        cells = [f"{k} {r[f'{k}_between_sd_sim']:.3g} vs {r[f'{k}_between_sd_data']:.3g}"
+                 f"{'' if r[f'{k}_between_ok'] else '*'} "
+                 f"(x{r[f'{k}_within_sd_sim'] / r[f'{k}_within_sd_data']:.2f}"
+                 f"{'' if r[f'{k}_within_ok'] else '*'})" for k in COMPARED]  # fmt: skip
+        who = f"G_{r['condition']} ID {r['id']} ({r['people_sim']} people)"
+        print(f"    {who}: " + ", ".join(cells))
 
 
 def print_adaptive(part: dict) -> None:

@@ -1,0 +1,99 @@
+"""Subject identity in the learned person: whom ``human.subject`` simulates, in the env, keys."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+import comanip
+from comanip.artifacts import keys
+from comanip.artifacts.checkpoints import save_checkpoint
+from comanip.config import ConfigError
+from comanip.humans.cvae import CVAE, fit_settings, people
+
+SUBJECTS = [0, 1, 2, 3, 4, 5]  # the store's subject ids, in the model's order
+
+
+def identity_model(seed: int = 0) -> CVAE:
+    torch.manual_seed(seed)
+    m = CVAE(40, [8, 16], 5, 8, 32, condition_on_id=True, condition_on_gain=True,
+             n_subjects=len(SUBJECTS), subject_dim=2)  # fmt: skip
+    m.mean.copy_(torch.tensor([10.0, 0.1, 1.0, 0.2]))
+    m.std.copy_(torch.tensor([15.0, 0.1, 0.8, 0.15]))
+    with torch.no_grad():  # people far apart, so that they push differently
+        m.subjects.weight.copy_(torch.randn(len(SUBJECTS), 2) * 3.0)
+    return m.eval()
+
+
+@pytest.fixture
+def identity_checkpoint(tmp_path):
+    cfg = comanip.compose(["human=cvae", "human.subject_dim=2"])
+    path = tmp_path / "h.pt"
+    save_checkpoint(path, "human", identity_model().state_dict(),
+                    {"config": fit_settings(cfg), "subjects": SUBJECTS})  # fmt: skip
+    return path
+
+
+def test_panel_k_and_new_people_from_the_subjects_spread():
+    m = identity_model()
+    learned = m.subjects.weight.detach()
+    assert torch.equal(people(m, "panel", 5, 0), learned)
+    assert torch.equal(people(m, "3", 5, 0), learned[3:4])
+    new = people(m, "random", 20000, 0)
+    assert new.shape == (20000, 2) and torch.equal(new, people(m, "random", 20000, 0))
+    assert not torch.equal(new[:5], people(m, "random", 5, 1))  # another seed, other people
+    # drawn from a normal fitted to the learned subjects: their mean and spread
+    assert torch.allclose(new.mean(0), learned.mean(0), atol=0.1)
+    assert torch.allclose(torch.cov(new.T), torch.cov(learned.T), rtol=0.1, atol=0.1)
+
+
+def test_who_without_identity_or_out_of_range_is_refused_naming_the_key():
+    from tests.test_cvae import model  # the C-VAE without subject identity
+
+    assert people(model(), "random", 5, 0) is None  # one average person
+    with pytest.raises(ConfigError, match=r"human.subject.*subject_dim"):
+        people(model(), "panel", 5, 0)
+    with pytest.raises(ConfigError, match=r"human.subject: .*0-5, got 6"):
+        people(identity_model(), "6", 5, 0)
+    with pytest.raises(ConfigError, match="human.subject"):
+        comanip.compose(["human=cvae", "human.subject=somebody"])
+
+
+def _forces(cfg, subjects: list[int]) -> torch.Tensor:
+    env = comanip.make_env(cfg, batch_size=len(subjects), record=True, prepare=True)
+    td = env.reset(TensorDict({"subject": torch.tensor(subjects)}, batch_size=[len(subjects)]))
+    for _ in range(5):
+        td = env.step(td.set("action", torch.full((len(subjects),), 2)))["next"]
+    return env.trace_arrays()["F_h"][:, :200]
+
+
+def test_each_person_pushes_as_itself_in_the_env(identity_checkpoint):
+    cfg = comanip.compose(["human=cvae", f"human.checkpoint={identity_checkpoint}",
+                           "human.subject_dim=2", "human.subject=panel", "agent=fixed_nom",
+                           "human.xi_0=0"])  # fmt: skip
+    assert comanip.make_env(cfg, batch_size=2, prepare=True).human.n_subjects == len(SUBJECTS)
+    F = _forces(cfg, [0, 0, 4])  # without latent noise a person is deterministic
+    assert torch.isfinite(F).all()
+    assert torch.equal(F[0], F[1]) and not torch.allclose(F[0], F[2], atol=1e-3)
+    new = comanip.compose([*cfg_overrides(identity_checkpoint), "human.people=7"])
+    assert comanip.make_env(new, batch_size=2, prepare=True).human.n_subjects == 7
+
+
+def cfg_overrides(path) -> list[str]:
+    return ["human=cvae", f"human.checkpoint={path}", "human.subject_dim=2", "agent=fixed_nom"]
+
+
+def test_identity_is_in_the_fit_key_and_whom_it_simulates_in_the_agents():
+    base = comanip.compose(["human=cvae"])
+    fitted = comanip.compose(["human=cvae", "human.subject_dim=2"])
+    panel = comanip.compose(["human=cvae", "human.subject_dim=2", "human.subject=panel"])
+
+    def use(cfg):  # what an agent's key holds of its person (comanip.stages.resolve)
+        return keys.section_key(cfg, "human", keys.USE)
+
+    # at their defaults the new fields leave the cached person's and agents' keys alone
+    assert "subject_dim" not in fit_settings(base) and "subject" not in use(base)
+    assert fit_settings(fitted) != fit_settings(base)
+    assert fit_settings(panel) == fit_settings(fitted)  # the same fitted model ...
+    assert use(panel) != use(fitted) and use(panel)["subject"] == "panel"  # ... other people
