@@ -97,3 +97,30 @@ def test_identity_is_in_the_fit_key_and_whom_it_simulates_in_the_agents():
     assert fit_settings(fitted) != fit_settings(base)
     assert fit_settings(panel) == fit_settings(fitted)  # the same fitted model ...
     assert use(panel) != use(fitted) and use(panel)["subject"] == "panel"  # ... other people
+
+
+@pytest.mark.slow
+def test_a_fit_learns_a_vector_per_subject_and_reports_the_spread(tmp_path):
+    from comanip.artifacts.store import TrialStore
+    from comanip.humans.cvae import build, load_cvae
+    from comanip.stages.fit_human import COMPARED, data_cells, fit_model, subject_spread
+
+    small = [f"paths.cache={tmp_path / 'cache'}", "source.sessions=1"]
+    prepared = comanip.prepare(comanip.compose(["agent=fixed_nom", *small]))
+    store = TrialStore.load(prepared.data.store)
+    cfg = comanip.compose(["human=cvae", "human.subject_dim=2", "human.epochs=2",
+                           "human.rollout_epochs=1", "human.rollout_batch=36", "human.people=4",
+                           *small])  # fmt: skip
+    fit_model(cfg, store, tmp_path / "h.pt", progress=False)
+    model, manifest = load_cvae(tmp_path / "h.pt", cfg)
+    assert manifest["subjects"] == sorted({t["subject"] for t in store.trials})
+    torch.manual_seed(int(cfg.human.fit_seed))  # the fit's own start
+    start = build(fit_settings(cfg), len(manifest["subjects"])).subjects.weight
+    assert model.subjects.weight.shape == start.shape
+    assert not torch.allclose(model.subjects.weight, start)  # the fit moved them
+    used = comanip.prepare(comanip.compose([*cfg_overrides(tmp_path / "h.pt"), *small,
+                                            "human.people=4"]))  # fmt: skip
+    rows = subject_spread(used, tmp_path / "h.pt", store, data_cells(used, store))
+    assert len(rows) == 6 and all(r["people_sim"] == 4 for r in rows)
+    for k in COMPARED:
+        assert all(f"{k}_between_sd_sim" in r and f"{k}_within_ok" in r for r in rows)
