@@ -153,7 +153,7 @@ def test_fit_human_command_on_a_small_store(tmp_path):
     adaptive = saved["adaptive_gains"]  # under the estimator's gains, against the panels
     assert len(adaptive["cells"]) == 8 and len(adaptive["recovery"]) == 4
     for fig in ("fig_fidelity_profiles.png", "fig_fidelity_metrics.png",
-                "fig_fidelity_adaptive.png"):
+                "fig_fidelity_adaptive.png", "fig_subjects.png"):
         assert (tmp_path / fig).stat().st_size > 10_000
     assert report["human_metrics"]["epochs_run"] == 2
     # the fit cached its metrics beside its checkpoint; a cache without them still reports

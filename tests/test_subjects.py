@@ -120,7 +120,7 @@ def test_a_fit_learns_a_vector_per_subject_and_reports_the_spread(tmp_path):
     assert not torch.allclose(model.subjects.weight, start)  # the fit moved them
     used = comanip.prepare(comanip.compose([*cfg_overrides(tmp_path / "h.pt"), *small,
                                             "human.people=4"]))  # fmt: skip
-    rows = subject_spread(used, tmp_path / "h.pt", store, data_cells(used, store))
+    rows = subject_spread(used, tmp_path / "h.pt", store, data_cells(used, store), False)
     assert len(rows) == 6 and all(r["people_sim"] == 4 for r in rows)
     for k in COMPARED:
         assert all(f"{k}_between_sd_sim" in r and f"{k}_within_ok" in r for r in rows)

@@ -51,6 +51,26 @@ def fig_fidelity_metrics(rows: list[dict], keys: tuple[str, ...], path: Path) ->
     return save(fig, path, dpi=100)
 
 
+def fig_subject_spread(rows: list[dict], keys: tuple[str, ...], band: float, path: Path) -> Path:
+    """Per fixed-gain cell, the sd over people of their means: the panel's subjects against
+    the learned person's people, with the +-band around the panel's."""
+    fig, axes = plt.subplots(1, len(keys), figsize=(3.2 * len(keys), 3.4))
+    labels = [f"{r['condition']}\nID{r['id']}" for r in rows]
+    x = np.arange(len(rows))
+    for ax, k in zip(axes, keys, strict=True):
+        data = np.array([r[f"{k}_between_sd_data"] for r in rows])
+        ax.bar(x - 0.2, data, 0.4, label="panel's subjects", color="0.6")
+        ax.bar(x + 0.2, [r[f"{k}_between_sd_sim"] for r in rows], 0.4,
+               label=f"C-VAE's people ({rows[0]['people_sim']})", color="tab:blue")  # fmt: skip
+        ax.errorbar(x - 0.2, data, yerr=band * data, fmt="none", ecolor="k", capsize=3,
+                    label=f"+-{band:.0%}")  # fmt: skip
+        ax.set_xticks(x, labels, fontsize=7)
+        ax.set_title(f"{k}: sd of people's means", fontsize=9)
+        ax.grid(alpha=0.3, axis="y")
+    axes[0].legend(fontsize=7)
+    return save(fig, path, dpi=100)
+
+
 def fig_adaptive_fidelity(rows: list[dict], floors: dict[str, float], path: Path) -> Path:
     """Under adaptive gains: the learned person's relative error against the panel's people
     per (panel, ID, controller), one panel per metric, its floor shaded."""

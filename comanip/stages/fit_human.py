@@ -41,7 +41,11 @@ from comanip.humans.cvae import (
 )
 from comanip.intent.estimator import NoIntentConfig
 from comanip.progress import Progress
-from comanip.reporting.human import fig_fidelity_metrics, fig_fidelity_profiles
+from comanip.reporting.human import (
+    fig_fidelity_metrics,
+    fig_fidelity_profiles,
+    fig_subject_spread,
+)
 from comanip.sim.task import zone_width
 from comanip.stages.fidelity import FLOORS, RECOVERY_LIMIT
 from comanip.stages.fidelity import report as adaptive_report
@@ -407,7 +411,8 @@ def fidelity_report(cfg: DictConfig, checkpoint: Path, store: TrialStore, out_di
         ]
     result = compare(sims, cells)
     result["diversity"] = diversity(cfg, checkpoint, store, episodes)
-    result["subjects"] = subject_spread(cfg, checkpoint, store, cells)
+    result["subjects"] = subject_spread(cfg, checkpoint, store, cells, progress)
+    fig_subject_spread(result["subjects"], COMPARED, BETWEEN_BAND, out_dir / "fig_subjects.png")
     fig_fidelity_profiles(profiles, data_profiles(store), FIXED,
                           out_dir / "fig_fidelity_profiles.png")  # fmt: skip
     fig_fidelity_metrics(result["cells"], (*COMPARED, "v_ave", "jerk", "success"),
@@ -447,13 +452,16 @@ def _spread(rows: list[dict], key: str, people: list[int]) -> tuple[float, float
 
 
 def subject_spread(cfg: DictConfig, checkpoint: Path, store: TrialStore,
-                   cells: dict[tuple[str, int], list[dict]]) -> list[dict]:  # fmt: skip
+                   cells: dict[tuple[str, int], list[dict]],
+                   progress: bool = True) -> list[dict]:  # fmt: skip
     """Between- and within-person spread per fixed-gain cell, the learned person's people
     against the panel's subjects, each simulated person given as many episodes as a subject
     has trials. One average person (no subject identity) is split into as many groups of
     episodes as the panel has subjects: its "between" spread is then noise alone."""
     rows, learned = [], _people_count(cfg, checkpoint)
-    for gain, fid in sorted(cells, key=lambda cell: (cell[1], FIXED.index(cell[0]))):
+    order = sorted(cells, key=lambda cell: (cell[1], FIXED.index(cell[0])))
+    for gain, fid in Progress(order, desc="people", disable=None if progress else True,
+                              leave=False):  # fmt: skip
         data = cells[(gain, fid)]
         subjects = sorted({t["subject"] for t in data})
         per_subject = max(2, round(len(data) / len(subjects)))
