@@ -104,7 +104,8 @@ class CVAE(nn.Module):
 
     def __init__(self, window: int, channels: list[int], kernel: int, latent: int, hidden: int,
                  condition_on_id: bool = True, condition_on_gain: bool = False,
-                 n_subjects: int = 0, subject_dim: int = 0):  # fmt: skip
+                 n_subjects: int = 0, subject_dim: int = 0,
+                 subject_init: float = 0.1):  # fmt: skip
         super().__init__()
         self.window = window
         self.condition_on_id = condition_on_id
@@ -113,10 +114,11 @@ class CVAE(nn.Module):
         n_condition = 1 + int(condition_on_id) + int(condition_on_gain) + subject_dim
         self.decoder = Decoder(latent, hidden, n_condition)
         # subject identity (docs/models.md): one learned vector per training subject, part of
-        # the decoder's condition; small at the start, so the fit begins at the average person
+        # the decoder's condition, drawn at sd ``subject_init`` (small: the fit begins at the
+        # average person; at the other conditions' scale: the decoder sees them from the start)
         self.subjects = nn.Embedding(n_subjects, subject_dim) if subject_dim else None
         if self.subjects is not None:
-            nn.init.normal_(self.subjects.weight, std=0.1)
+            nn.init.normal_(self.subjects.weight, std=subject_init)
         self.register_buffer("mean", torch.zeros(len(CHANNELS)))
         self.register_buffer("std", torch.ones(len(CHANNELS)))
 
@@ -298,7 +300,7 @@ def build(conf: dict, n_subjects: int = 0) -> CVAE:
     return CVAE(conf["window"], list(conf["channels"]), conf["kernel"], conf["latent"],
                 conf["hidden"], bool(conf.get("condition_on_id", True)),
                 bool(conf.get("condition_on_gain", False)), n_subjects,
-                int(conf.get("subject_dim", 0)))  # fmt: skip
+                int(conf.get("subject_dim", 0)), float(conf.get("subject_init", 0.1)))  # fmt: skip
 
 
 def load_cvae(path: str | Path, cfg: DictConfig | None = None) -> tuple[CVAE, dict]:
@@ -375,6 +377,7 @@ class CVAEHumanConfig:
     # subject identity (ours, docs/models.md): a learned vector of this size per training
     # subject in the decoder's condition; 0: one average person, as in the thesis
     subject_dim: int = field(default=0, metadata=KEY_UNLESS_DEFAULT)
+    subject_init: float = field(default=0.1, metadata=KEY_UNLESS_DEFAULT)  # sd of their start
     # whom it simulates with identity: random (new people from the subjects' spread), panel
     # (the training subjects) or K (subject K alone)
     subject: str = field(default="random", metadata=USE_UNLESS_DEFAULT)
@@ -419,6 +422,7 @@ class CVAEHumanConfig:
         require_positive(self, "xi_lambda")
         require(0 < self.train_fraction < 1, "train_fraction", "must be in (0, 1)")
         require(self.subject_dim >= 0, "subject_dim", "must be >= 0")
+        require(self.subject_init > 0, "subject_init", "must be > 0")
         require(self.subject in ("random", "panel") or str(self.subject).isdigit(), "subject",
                 f"random, panel or a subject's index, got '{self.subject}'")  # fmt: skip
         require_positive(self, "people")
