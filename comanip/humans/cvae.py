@@ -341,6 +341,11 @@ def people(model: CVAE, subject: str, count: int, seed: int) -> torch.Tensor | N
     return learned[k : k + 1]
 
 
+def whom(model: CVAE, human: DictConfig) -> torch.Tensor | None:
+    """``people`` as ``human.subject``, ``human.people`` and ``human.people_seed`` ask."""
+    return people(model, str(human.subject), int(human.people), int(human.people_seed))
+
+
 def learned(cfg: DictConfig) -> bool:
     """Does the configured person use a fitted C-VAE (``human=cvae`` or a schema built on it,
     e.g. the population)? Then ``human.checkpoint`` is an artifact to resolve and key."""
@@ -430,6 +435,5 @@ class CVAEHumanConfig:
     def build(self, cfg: DictConfig, dt: float) -> CVAEHuman:
         """The learned person; ``human.checkpoint`` must be a path (resolved at the top)."""
         model, _ = load_cvae(resolved(self.checkpoint, "human.checkpoint"), cfg)
-        who = people(model, str(self.subject), int(self.people), int(self.people_seed))
         return CVAEHuman(model, float(cfg.task.D), self.xi_0, self.xi_lambda, self.force_limit,
-                         who)  # fmt: skip
+                         whom(model, cfg.human))  # fmt: skip

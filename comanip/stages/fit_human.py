@@ -36,8 +36,8 @@ from comanip.humans.cvae import (
     fit_settings,
     kl_divergence,
     load_cvae,
-    people,
     step,
+    whom,
 )
 from comanip.intent.estimator import NoIntentConfig
 from comanip.progress import Progress
@@ -173,7 +173,7 @@ def fit_model(
     }
     manifest = fit_manifest(cfg, model, store, metrics)
     if model.subjects is not None:  # whose vector is which (store subject ids, by index)
-        manifest["subjects"] = sorted(index, key=index.get)
+        manifest["subjects"] = sorted(index)
     if cache_to is not None:  # its metrics beside it, whoever asked for the fit
         write_json(Path(cache_to).with_suffix(".json"), metrics)
         save_checkpoint(cache_to, "human", model.state_dict(), manifest)
@@ -484,8 +484,7 @@ def subject_spread(cfg: DictConfig, checkpoint: Path, store: TrialStore,
 
 def _people_count(cfg: DictConfig, checkpoint: Path) -> int:
     """How many distinct people the learned person is (0: one average person)."""
-    model, _ = load_cvae(checkpoint, cfg)
-    who = people(model, str(cfg.human.subject), int(cfg.human.people), int(cfg.human.people_seed))
+    who = whom(load_cvae(checkpoint, cfg)[0], cfg.human)
     return 0 if who is None else len(who)
 
 
