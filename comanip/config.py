@@ -369,6 +369,10 @@ class EvalConfig:
     train_seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])  # ddqn, one agent each
     seed_offset: int = 20000  # a grid evaluates on seeds seed + this (never seen in training)
     bootstrap: int = 2000  # resamples for the intervals of a grid
+    # w of the reported costs (cost_trial, cost_chunk): "reward" (the reward's w, so the agent
+    # is scored on what it was trained for) or a number in [0, 1]; a reward study over w pins
+    # it (conf/lever/w050.yaml) so that every lever is scored on the same primary cost
+    w: Any = "reward"
     # the grid's missing agents are trained first, this many at a time (each in its own process
     # with cores / train_jobs torch threads); 1: one after another, in this process
     train_jobs: int = 1
@@ -391,6 +395,12 @@ class EvalConfig:
             require(f >= 0, "fault_levels", "must be >= 0")
         require(len(self.train_seeds) >= 1, "train_seeds", "needs at least one seed")
         require(self.bootstrap >= 100, "bootstrap", "must be >= 100")
+        if isinstance(self.w, str):
+            require(self.w == "reward", "w", f"'reward' or a number in [0, 1], got '{self.w}'")
+        else:
+            require(isinstance(self.w, int | float) and not isinstance(self.w, bool)
+                    and 0.0 <= float(self.w) <= 1.0, "w",
+                    f"'reward' or a number in [0, 1], got {self.w!r}")  # fmt: skip
 
 
 # --------------------------------------------------------------------------- paths

@@ -125,3 +125,29 @@ def test_cost_trial_of_a_recorded_trace_equals_a_hand_computation():
         assert m["jerk_scaled"] == pytest.approx(J_s, rel=1e-6)
         assert m["cost_trial"] == pytest.approx(w * P_s + (1 - w) * J_s, rel=1e-6)
         assert m["cost_trial"] != pytest.approx(m["cost_chunk"], rel=1e-3)  # another reading
+
+
+def test_eval_w_scores_the_costs_at_its_weight_without_changing_the_episodes(tmp_path):
+    from comanip.episodes.rollout import evaluate_config, scoring_config
+
+    base = ["agent=fixed_nom", "human=parametric", "id=4", "eval.episodes=6", "eval.traces=false"]
+    rows = {}
+    for w in ("reward", "0.5"):
+        cfg = comanip.prepare(comanip.compose([*base, f"eval.w={w}"]))
+        rows[w] = evaluate_config(cfg, progress=False)[1]
+        if w != "reward":  # scored at eval.w, the reward itself untouched
+            assert scoring_config(cfg).reward.w == 0.5 and cfg.reward.w == 0.65
+    for at_reward, at_half in zip(rows["reward"], rows["0.5"], strict=True):
+        assert at_half["effort_scaled"] == at_reward["effort_scaled"]  # the same episodes
+        assert at_half["cost_trial"] == pytest.approx(
+            0.5 * at_half["effort_scaled"] + 0.5 * at_half["jerk_scaled"])
+        assert at_reward["cost_trial"] == pytest.approx(
+            0.65 * at_reward["effort_scaled"] + 0.35 * at_reward["jerk_scaled"])
+
+
+@pytest.mark.parametrize("value", ["1.5", "thesis", "true"])
+def test_a_bad_eval_w_names_the_key(value):
+    from comanip.config import ConfigError
+
+    with pytest.raises(ConfigError, match="eval.w"):
+        comanip.compose([f"eval.w={value}"])

@@ -14,11 +14,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict
 
 from comanip.agents.policies import controller_name, make_policy, reset_inputs
 from comanip.artifacts.scalers import make_reward
+from comanip.config import derive
 from comanip.episodes.env import TRACE_KEYS, make_env
 from comanip.progress import Progress
 from comanip.sim.metrics import METRICS, SCALED, episode_metrics, gain_shape, summarize
@@ -147,6 +148,13 @@ def measure(cfg: DictConfig, eps: Episodes) -> list[dict[str, float]]:
     return out
 
 
+def scoring_config(cfg: DictConfig) -> DictConfig:
+    """``cfg`` with the w its costs are reported at: ``eval.w`` ("reward": the reward's own)."""
+    if cfg.eval.w == "reward":
+        return cfg
+    return derive(cfg, reward=OmegaConf.merge(cfg.reward, {"w": float(cfg.eval.w)}))
+
+
 def trial_costs(scoring: Reward, P: float, J: float) -> dict[str, float]:
     """The thesis' trial-level cost: w P_s + (1 - w) J_s of the whole trial's P and J."""
     Ps, Js = (float(v) for v in scoring.scaled(np.float64(P), np.float64(J)))
@@ -184,7 +192,7 @@ def evaluate_config(
         progress=progress,
         desc=controller_name(cfg),
     )
-    per_episode = measure(cfg, eps)
+    per_episode = measure(scoring_config(cfg), eps)
     for e in per_episode:
         e["controller"] = controller_name(cfg)
         e["human"] = human_name(cfg)

@@ -39,7 +39,7 @@ from comanip.agents.policies import AnnAgentConfig, DDQNAgentConfig, FixedAgentC
 from comanip.artifacts.scalers import make_reward
 from comanip.config import CONTROLLERS, FaultsConfig, derive
 from comanip.episodes.analysis import normalized_profile
-from comanip.episodes.rollout import measure, run_episodes
+from comanip.episodes.rollout import measure, run_episodes, scoring_config
 from comanip.evaluation.claims import (
     CLAIM_COLUMNS,
     MAX_SUCCESS_GAP,
@@ -207,7 +207,7 @@ def run_grid(cfg: DictConfig, run_dir: Path, say=print) -> dict:
             policy = make_policy(cell)
             training[f"id{fid}-seed{s}"] = trained(Path(cell.agent.checkpoint), fid, s)
         eps = run_episodes(cell, int(cfg.eval.episodes), seed=seed, policy=policy)
-        per = measure(cell, eps)
+        per = measure(scoring_config(cell), eps)
         D, W = float(cfg.task.D), zone_width(float(cfg.task.D), fid)
         key = (c, human, fid, level)
         for i, m in enumerate(per):
@@ -219,7 +219,8 @@ def run_grid(cfg: DictConfig, run_dir: Path, say=print) -> dict:
         episodes.extend(per)
     rows = summary_rows(episodes, int(cfg.eval.bootstrap), float(cfg.eval.confidence),
                         int(cfg.seed))  # fmt: skip
-    w = make_reward(cell_config(cfg, arts, "ann", "heldout", int(cells[0][2]), 0.0, 0)).w
+    w = make_reward(scoring_config(cell_config(cfg, arts, "ann", "heldout", int(cells[0][2]),
+                                               0.0, 0))).w  # fmt: skip
     return {"rows": rows, "episodes": episodes, "profiles": profiles, "artifacts": arts,
             "training": training, "w": w, "wall_time_s": time.perf_counter() - start}  # fmt: skip
 
