@@ -1,6 +1,7 @@
 # @package _global_
 # The reward study: one comparison of ANN+DDQN against ANN-only on held-out people at both
-# IDs (five training seeds each, validation-selected policies) per lever of conf/lever/.
+# IDs (five training seeds each, validation-selected policies) per lever of conf/lever/, on the
+# validation people (for choosing) and the held-out people (for reporting).
 #     python -m comanip.evaluate experiment=reward_study
 #     python -m comanip.report sweep_dir=outputs/multirun/evaluate/DAY/TIME
 # One lever:  python -m comanip.evaluate experiment=reward_study hydra.mode=RUN lever=unparked
@@ -9,7 +10,7 @@ defaults:
   - thesis_comparison
 eval:
   controllers: [ann, ddqn]
-  humans: [heldout]
+  humans: [heldout, validation]
 hydra:
   mode: MULTIRUN
   sweeper:
