@@ -26,13 +26,18 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import torch  # noqa: E402
+from tensordict import TensorDict  # noqa: E402
 
 import comanip  # noqa: E402
-from comanip.evaluation.comparison import run_grid, write_grid  # noqa: E402
+from comanip.agents.policies import make_policy  # noqa: E402
+from comanip.episodes.env import make_env  # noqa: E402
+from comanip.evaluation.comparison import cell_config, run_grid, write_grid  # noqa: E402
 
 OUT = Path("outputs/benchmarks/fast_path_learning")
 GRID = ["experiment=thesis_comparison", "eval.ids=[6]", "eval.controllers=[ann,ddqn]",
-        "eval.humans=[validation,heldout]", "logger=none"]  # fmt: skip
+        "eval.humans=[validation,heldout]"]  # fmt: skip
+STATES_EPISODES = 100  # ANN-only episodes on validation people whose observations the Q's share
 PATHS = {
     "before": ["agent.envs=128", "agent.updates_per_batch=256", "agent.precision=fp32"],
     "fast": [],  # the comparison's own settings
@@ -47,7 +52,28 @@ def run_path(path: str, seeds: list[int], overrides: list[str]) -> dict:
     folder = OUT / path
     result = run_grid(cfg, folder)
     out = write_grid(folder, result, cfg)
-    return {"paired": out["paired"], "training": result["training"]}
+    return {"paired": out["paired"], "training": result["training"], "cfg": cfg,
+            "artifacts": result["artifacts"]}
+
+
+def shared_states(cfg, arts: dict) -> torch.Tensor:
+    """The observations of every decision of ANN-only episodes on the validation people: one
+    set of states on which every agent's Q values are compared."""
+    cell = cell_config(cfg, arts, "ann", "validation", 6, 0.0, 0)
+    env = make_env(cell, batch_size=STATES_EPISODES, seed=int(cfg.seed) + 7)
+    td = env.rollout(env.max_steps, make_policy(cell), break_when_any_done=False)
+    alive = ~td["next", "done"].squeeze(-1)  # decisions of episodes still running
+    return td["obs"][alive]
+
+
+def q_values(cfg, arts: dict, seed: int, checkpoint: str, states: torch.Tensor) -> dict:
+    """Mean over the shared states of the agent's greedy Q and of all its action values."""
+    cell = cell_config(cfg, arts, "ddqn", "validation", 6, 0.0, seed)
+    cell.agent.checkpoint = checkpoint
+    with torch.no_grad():
+        q = make_policy(cell)(TensorDict({"obs": states}, batch_size=[len(states)]))
+    values = q["action_value"]
+    return {"q_greedy": float(values.max(-1).values.mean()), "q_mean": float(values.mean())}
 
 
 def held_out(paired: list[dict], seed: int) -> float:
@@ -67,12 +93,15 @@ def q_curve(checkpoint: str) -> tuple[list[float], list[float]]:
 
 
 def seed_rows(results: dict, seeds: list[int]) -> list[dict]:
+    first = next(iter(results.values()))
+    states = shared_states(first["cfg"], first["artifacts"])
     rows = []
     for path, res in results.items():
         for s in seeds:
             t = res["training"][f"id6-seed{s}"]
             best = t.get("best") or {}
-            rows.append({"path": path, "seed": s, "validation_cost": best.get("cost_trial"),
+            q = q_values(res["cfg"], res["artifacts"], s, t["checkpoint"], states)
+            rows.append({"path": path, "seed": s, **q, "validation_cost": best.get("cost_trial"),
                          "validation_success": best.get("success"),
                          "picked_after": best.get("episodes_trained"),
                          "heldout_diff": held_out(res["paired"], s),
@@ -82,12 +111,12 @@ def seed_rows(results: dict, seeds: list[int]) -> list[dict]:
 
 def print_tables(rows: list[dict]) -> None:
     print("\n| path | seed | validation cost_trial (selected) | success | picked after (episodes) "
-          "| held-out ddqn - ann | training wall s |")
-    print("|---|---:|---:|---:|---:|---:|---:|")
+          "| held-out ddqn - ann | greedy Q / mean Q (shared states) | training wall s |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print(f"| {r['path']} | {r['seed']} | {r['validation_cost']:.4f} | "
               f"{r['validation_success']:.2f} | {r['picked_after']} | {r['heldout_diff']:+.4f} | "
-              f"{r['wall_time_s']:.0f} |")  # fmt: skip
+              f"{r['q_greedy']:.3f} / {r['q_mean']:.3f} | {r['wall_time_s']:.0f} |")  # fmt: skip
     print("\n| path | seeds | validation cost: mean | sd over seeds | held-out diff: mean | sd |")
     print("|---|---:|---:|---:|---:|---:|")
     for path in dict.fromkeys(r["path"] for r in rows):

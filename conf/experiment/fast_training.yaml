@@ -1,8 +1,10 @@
 # @package _global_
 # The fast training path (docs/performance.md): 1024 episodes at once, 1024 updates per batch
 # (0.021 updates per decision, half the default's), bf16 autocast of the updates. About 3x
-# faster at thesis scale on 2 cores (354 s vs 1,047 s), but in our first seeds it parked less
-# often (1 of 3 seeds vs every seed of the defaults), so it is not the default yet.
+# faster at thesis scale on 2 cores (354 s vs 1,047 s). With validation selection (best.pt) its
+# agents learn what the defaults' do: over three seeds each, validation cost 0.279 +- 0.029 vs
+# 0.272 +- 0.026, every selected policy parking (docs/performance.md). Opt-in: the defaults
+# are the thesis' settings; experiment=thesis_comparison trains with these.
 #     python -m comanip.train experiment=fast_training id=6
 defaults:
   - override /agent: ddqn
