@@ -47,6 +47,17 @@ def require(ok: bool, key: str, message: str) -> None:
         raise ConfigError(key, message)
 
 
+def require_weight(obj: Any, name: str, word: str) -> None:
+    """A weight field: a number in [0, 1] or the one word that stands for a derived value."""
+    value = getattr(obj, name)
+    if isinstance(value, str):
+        require(value == word, name, f"a number in [0, 1] or '{word}', got '{value}'")
+        return
+    require(isinstance(value, int | float) and not isinstance(value, bool), name,
+            f"a number in [0, 1] or '{word}', got {value!r}")  # fmt: skip
+    require(0.0 <= float(value) <= 1.0, name, f"must be in [0, 1], got {value}")
+
+
 def require_positive(obj: Any, *names: str) -> None:
     for name in names:
         value = getattr(obj, name)
@@ -253,13 +264,9 @@ class RewardConfig:
     unparked_penalty: float = field(default=0.0, metadata=KEY_UNLESS_DEFAULT)
 
     def validate(self) -> None:
-        if isinstance(self.w, str):
-            require(self.w == "auto", "w", f"a number in [0, 1] or 'auto', got '{self.w}'")
+        require_weight(self, "w", "auto")
+        if self.w == "auto":
             require(self.scalers != "none", "w", "'auto' needs the Pareto analysis (scalers)")
-        else:
-            require(isinstance(self.w, int | float) and not isinstance(self.w, bool), "w",
-                   f"a number in [0, 1] or 'auto', got {self.w!r}")  # fmt: skip
-            require(0.0 <= float(self.w) <= 1.0, "w", f"must be in [0, 1], got {self.w}")
         require(bool(self.scalers), "scalers", "auto, none or the path of a pareto.json")
         require_positive(self, "effort_scale", "jerk_scale")
         require(self.time_cost >= 0, "time_cost", f"must be >= 0, got {self.time_cost}")
@@ -395,12 +402,7 @@ class EvalConfig:
             require(f >= 0, "fault_levels", "must be >= 0")
         require(len(self.train_seeds) >= 1, "train_seeds", "needs at least one seed")
         require(self.bootstrap >= 100, "bootstrap", "must be >= 100")
-        if isinstance(self.w, str):
-            require(self.w == "reward", "w", f"'reward' or a number in [0, 1], got '{self.w}'")
-        else:
-            require(isinstance(self.w, int | float) and not isinstance(self.w, bool)
-                    and 0.0 <= float(self.w) <= 1.0, "w",
-                    f"'reward' or a number in [0, 1], got {self.w!r}")  # fmt: skip
+        require_weight(self, "w", "reward")
 
 
 # --------------------------------------------------------------------------- paths
