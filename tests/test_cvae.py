@@ -205,3 +205,116 @@ def test_fit_human_keeps_the_learned_persons_overrides():
     given = comanip.compose(["human=cvae", "human.epochs=2"])
     assert with_cvae(given).human.epochs == 2
     assert with_cvae(comanip.compose([])).human.kind == "cvae"  # human=parametric: defaults
+
+
+# --------------------------------------------------------------------------- adaptive-gain data
+@pytest.fixture(scope="module")
+def small_store(tmp_path_factory):
+    """A one-session synthetic store (72 fixed-gain trials of the six panel subjects)."""
+    from comanip.stages.resolve import resolve_store
+
+    cache = tmp_path_factory.mktemp("cache")
+    cfg = comanip.compose(["human=cvae", f"paths.cache={cache}", "source.sessions=1"])
+    return cfg, resolve_store(cfg, progress=False, say=lambda *_: None)
+
+
+def test_adaptive_gain_trials_record_the_panel_under_the_estimators_gains(small_store,
+                                                                           intent_checkpoint):
+    import numpy as np
+
+    from comanip.stages.fit_human import ADAPTIVE_CONTROLLERS, adaptive_gain_trials
+
+    cfg, store = small_store
+    cfg = comanip.compose(["human=cvae", f"paths.cache={cfg.paths.cache}", "source.sessions=1",
+                           "human.adaptive_trials=2", f"intent.checkpoint={intent_checkpoint}"])
+    trials = adaptive_gain_trials(cfg, store, progress=False)
+    cells = {(t["subject"], t["id"], t["controller"]) for t in trials}
+    assert cells == {(s, i, c) for s in range(6) for i in (4, 6) for c in ADAPTIVE_CONTROLLERS}
+    assert len(trials) == 6 * 2 * 2 * 2
+    D = float(cfg.task.D)
+    for t in trials:
+        x = t["channels"]
+        assert x.shape[1] == 4 and torch.isfinite(x).all()
+        assert float(x[0, 3]) == pytest.approx(D) and float(x[0, 1]) == 0.0  # from rest
+        assert float(x[:, 2].min()) >= cfg.plant.G_min - 1e-6
+        assert float(x[:, 2].max()) <= cfg.plant.G_max + 1e-6
+    # the gain changes within a trial (never in the fixed-gain protocol), most under random
+    # multipliers
+    spans = {c: np.mean([float(t["channels"][:, 2].max() - t["channels"][:, 2].min())
+                         for t in trials if t["controller"] == c]) for c in ADAPTIVE_CONTROLLERS}
+    assert spans["ann"] > 0.01 and spans["random"] > spans["ann"]
+    # seeded: the same data, also when the rest of a run compiles its tick (another stream)
+    cfg.env.compile = True
+    again = adaptive_gain_trials(cfg, store, progress=False)
+    assert all(torch.equal(a["channels"], b["channels"]) for a, b in zip(trials, again,
+                                                                         strict=True))
+
+
+def test_adaptive_gain_trials_are_refused_for_recorded_people(tmp_path, small_store):
+    from comanip.artifacts.store import TrialStore, write_store
+    from comanip.config import ConfigError
+    from comanip.stages.fit_human import adaptive_gain_trials
+
+    cfg, store = small_store
+    recorded = write_store(tmp_path / "rec", store.trials[:4], [store.trial(i) for i in range(4)],
+                           source="csv:/data/people", D=float(store.manifest["D"]),
+                           config_hash="import")  # fmt: skip
+    with pytest.raises(ConfigError, match="human.adaptive_trials.*recorded trials"):
+        adaptive_gain_trials(cfg, TrialStore.load(recorded), progress=False)
+
+
+def test_rollout_replays_the_recorded_gain_tick_by_tick():
+    """A fixed-gain trial and the same trial with its gain stepped up half way: the same
+    recorded motion, so only the replayed gain can tell the losses apart."""
+    from comanip.sim.plant import make_plant
+    from comanip.stages.fit_human import rollout_loss
+
+    m, plant = model(), make_plant(comanip.compose([]))
+    constant = trial(200)
+    constant[:, 2] = 1.0
+    stepped = constant.clone()
+    stepped[100:, 2] = 3.0
+    with torch.no_grad():
+        losses = [float(rollout_loss(m, plant, [s], [6.0], 40, 10, 0.3, 1.0)) for s in
+                  (constant, constant.clone(), stepped)]  # fmt: skip
+    assert losses[0] == losses[1] and losses[2] != losses[0]
+
+
+def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkpoint):
+    """Without adaptive trials the key is what it was; with them, it holds their number and the
+    estimator that drove the gains (its content: another estimator, another person)."""
+    from comanip.artifacts.checkpoints import load_checkpoint, save_checkpoint
+    from comanip.artifacts.keys import digest
+    from comanip.humans.cvae import cache_path
+
+    base = comanip.compose(["human=cvae", f"paths.cache={tmp_path}"])
+    old = digest({"data": "d", "fit": fit_settings(base)})
+    assert cache_path(base, "d").name == f"cvae-{old}.pt"
+    state, manifest = load_checkpoint(intent_checkpoint, "intent")
+    other = tmp_path / "other.pt"
+    save_checkpoint(other, "intent", {k: v + 1 for k, v in state.items()},
+                    {"config": manifest["config"]})  # fmt: skip
+    copy = tmp_path / "copy.pt"
+    copy.write_bytes(Path(intent_checkpoint).read_bytes())
+
+    def key(*extra):
+        return cache_path(comanip.compose(["human=cvae", f"paths.cache={tmp_path}", *extra]), "d")
+
+    with_ = key("human.adaptive_trials=10", f"intent.checkpoint={intent_checkpoint}")
+    assert with_ != cache_path(base, "d")
+    assert with_ != key("human.adaptive_trials=20", f"intent.checkpoint={intent_checkpoint}")
+    assert with_ != key("human.adaptive_trials=10", f"intent.checkpoint={other}")
+    assert with_ == key("human.adaptive_trials=10", f"intent.checkpoint={copy}")  # where: no
+
+
+def test_decoder_cell_is_the_lstm_step_written_out():
+    """What a compiled tick runs instead of ``nn.LSTM`` (which Dynamo refuses): one step of
+    the same module, equal to float rounding, the state carried the same way."""
+    dec = model().decoder
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(7, 1, dec.lstm.input_size, generator=g)
+    state = tuple(torch.randn(1, 7, dec.lstm.hidden_size, generator=g) for _ in range(2))
+    y_ref, (h_ref, c_ref) = dec.lstm(x, state)
+    y, (h, c) = dec.cell(x, state)
+    for a, b in ((y, y_ref), (h, h_ref), (c, c_ref)):
+        torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-6)

@@ -248,3 +248,60 @@ def test_unparked_penalty_is_charged_once_when_an_episode_times_out_unparked():
     p0, park = run()
     p1, _ = run("reward.unparked_penalty=0.7")
     assert park["success"].all() and torch.equal(p0, p1)
+
+
+# --------------------------------------------------------------------------- the compiled tick
+def _recorded(cfg, n: int, decisions: int, seed: int = 0) -> dict[str, torch.Tensor]:
+    env = comanip.make_env(cfg, batch_size=n, record=True, seed=seed)
+    td = env.reset()
+    for _ in range(decisions):
+        td = env.step(act(td, n))["next"]
+    return env.trace_arrays()
+
+
+@pytest.fixture(scope="module")
+def compiled_cfg():
+    return comanip.prepare(comanip.compose(["agent=ann", "id=4", "env.compile=true"]))
+
+
+def test_compiled_tick_is_one_seeded_graph_that_computes_what_the_eager_tick_does(
+        compiled_cfg, monkeypatch):  # fmt: skip
+    """No graph breaks (the people's draws come up front, no data-dependent branch); a new env
+    of the same size compiles nothing; the same seed gives the same episodes; and the eager
+    tick handed the same up-front draws (``compiled_tick`` swapped for the plain function)
+    follows the compiled one to float rounding."""
+    import torch._dynamo as dynamo
+
+    from comanip.episodes import env as env_module
+
+    compiled = _recorded(compiled_cfg, 64, 5)
+    graphs = dynamo.utils.counters["stats"]["unique_graphs"]
+    again = _recorded(compiled_cfg, 64, 5)
+    assert dynamo.utils.counters["stats"]["unique_graphs"] == graphs
+    assert not dynamo.utils.counters["graph_break"]
+    assert all(torch.equal(compiled[k], again[k]) for k in compiled)
+    assert not torch.equal(compiled["F_h"], _recorded(compiled_cfg, 64, 5, seed=1)["F_h"])
+    monkeypatch.setattr(env_module, "compiled_tick", lambda: env_module.measured_tick)
+    eager = _recorded(compiled_cfg, 64, 5)
+    for k in ("x", "v", "F_h", "G_H", "K_HII"):
+        torch.testing.assert_close(compiled[k], eager[k], rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.slow
+def test_compiled_tick_draws_other_episodes_of_the_same_distribution():
+    """Its random stream differs from the eager tick's (another key), its people do not: the
+    means of whole episodes agree within their standard errors."""
+    import numpy as np
+
+    from comanip.episodes.rollout import measure, run_episodes
+
+    means = {}
+    for on in (False, True):
+        c = comanip.prepare(comanip.compose(["agent=ann", "id=6", f"env.compile={on}"]))
+        per = measure(c, run_episodes(c, 256, seed=5, batch=256))
+        means[on] = {k: np.array([m[k] for m in per]) for k in ("effort", "completion_time")}
+    for k in ("effort", "completion_time"):
+        a, b = means[False][k], means[True][k]
+        se = np.sqrt(a.var(ddof=1) / len(a) + b.var(ddof=1) / len(b))
+        assert abs(a.mean() - b.mean()) < 4 * se, (k, a.mean(), b.mean(), se)
+        assert not np.array_equal(a, b)

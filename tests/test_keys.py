@@ -79,3 +79,4 @@ def test_the_artifact_keys_follow_their_sections(intent_checkpoint):
     assert not same(pareto.settings, "pareto.n_quantiles=11")
     assert not same(pareto.settings, "env.jerk_cutoff=5")
     assert same(pareto.settings, "env.record=true")
+    assert same(pareto.settings, "env.compile=true")  # how episodes are simulated, not fitted

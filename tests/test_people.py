@@ -69,3 +69,36 @@ def test_both_person_models_implement_the_declared_interface(human_checkpoint):
         assert env.human.n_subjects == (6 if overrides[0] == "human=parametric" else 1)
         td = env.reset()
         assert (env.sim["subject"] < env.human.n_subjects).all() and td["obs"].shape[0] == 2
+
+
+def test_draws_handed_in_up_front_are_the_draws_it_would_make():
+    """The parametric person with its tick's draws given (``noise``, a compiled tick) pushes
+    exactly as with the same numbers drawn from a generator, with and without a corrective
+    sub-movement starting (the aim's draw comes first, then the motor noise's)."""
+    from tensordict import TensorDict
+
+    from comanip.humans.base import make_human
+
+    cfg = comanip.compose([])
+    person = make_human(cfg, float(cfg.plant.dt))
+    n, D = 6, float(cfg.task.D)
+    for redo in (False, True):
+        state = person.initial_state(n)
+        person.reset(state, torch.ones(n, dtype=torch.bool), torch.arange(n), torch.full((n,), 6.0),
+                     torch.ones(n), torch.Generator().manual_seed(0), torch.zeros(n))  # fmt: skip
+        x = torch.full((n,), 0.6 * D)
+        if redo:  # the plan over long ago, the cart seen still outside the zone
+            state["plan_s"], state["plan_idle"] = torch.ones(n), torch.ones(n)
+            state["hist_x"] = x[:, None].expand(n, person.hist_len).clone()
+        sim = TensorDict({"x": x, "v": torch.zeros(n), "G_H": torch.ones(n),
+                          "tick": torch.full((n,), 50, dtype=torch.long)}, batch_size=[n])
+        given = sim.clone().set("human", state.clone())
+        sim["human"] = state
+        F = person(sim, gen=torch.Generator().manual_seed(3))["F_h"]
+        g = torch.Generator().manual_seed(3)
+        aim = torch.randn(n, generator=g) if redo else torch.zeros(n)
+        white = torch.randn(2, n, generator=g)
+        F_given = person(given, noise=torch.cat((white, aim[None])))["F_h"]
+        assert torch.equal(F, F_given)
+        assert torch.equal(given["human", "plan_dx"], sim["human", "plan_dx"])
+        assert bool((sim["human", "plan_s"] == 0).all()) == redo  # a correction did start

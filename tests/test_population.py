@@ -55,6 +55,34 @@ def test_each_episode_follows_the_member_it_drew(human_checkpoint):
     assert not torch.equal(alone[0], alone[1])
 
 
+def test_drawn_up_front_each_member_takes_its_own_slice_of_the_draws(human_checkpoint):
+    """A compiled tick hands the population ``[noise_dims, N]`` draws: the learned member the
+    first ``latent`` rows, the panel's people the rest (comanip.humans.base)."""
+    cfg = population_cfg(human_checkpoint)
+    person = make_human(cfg, float(cfg.plant.dt))
+    learned_dims = person.members["cvae"].noise_dims
+    assert person.noise_dims == learned_dims + person.members["parametric"].noise_dims == 11
+    n = 64
+    state = person.initial_state(n)
+    person.reset(state, torch.ones(n, dtype=torch.bool), torch.arange(n) % 6,
+                 torch.full((n,), 6.0), torch.ones(n), torch.Generator().manual_seed(1),
+                 torch.zeros(n))  # fmt: skip
+    sim = TensorDict({"x": torch.rand(n) * 0.2, "v": torch.rand(n) * 0.1, "G_H": torch.ones(n),
+                      "F_h": torch.zeros(n), "tick": torch.full((n,), 3, dtype=torch.long)},
+                     batch_size=[n])  # fmt: skip
+    noise = torch.randn(person.noise_dims, n, generator=torch.Generator().manual_seed(2))
+    members = state.clone()
+    sim["human"] = state
+    F = person(sim, noise=noise)["F_h"]
+    alone = []
+    for (name, member), rows in zip(person.members.items(),
+                                    (noise[:learned_dims], noise[learned_dims:]), strict=True):
+        view = sim.exclude("human").clone()
+        view["human"] = members[name]
+        alone.append(member(view, noise=rows)["F_h"])
+    assert torch.equal(F, torch.where(state["member"] == 0, alone[0], alone[1]))
+
+
 def test_population_runs_in_the_env_and_is_seeded(human_checkpoint, intent_checkpoint):
     cfg = population_cfg(human_checkpoint, "agent=ann", f"intent.checkpoint={intent_checkpoint}")
 

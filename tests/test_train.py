@@ -111,6 +111,20 @@ def test_same_seed_trains_the_same_parameters_another_seed_differs(tiny, tmp_pat
     assert ma["final_eval"] == mb["final_eval"]
 
 
+@pytest.mark.slow
+def test_same_seed_trains_the_same_parameters_with_a_compiled_tick(tiny, tmp_path):
+    """Determinism on the compiled path too (``env.compile``: its own random stream, so its
+    agents differ from the eager path's, and are keyed apart)."""
+    for name in ("a", "b", "eager"):
+        run(tiny("agent.episodes=10", "train.eval_every=0", "seed=0",
+                 f"env.compile={name != 'eager'}"), tmp_path / name)  # fmt: skip
+    states = {n: load_checkpoint(tmp_path / n / "checkpoints" / "final.pt", "agent")[0]
+              for n in ("a", "b", "eager")}  # fmt: skip
+    weights = [k for k in states["a"] if k.startswith("policy/")]
+    assert all(torch.equal(states["a"][k], states["b"][k]) for k in weights)
+    assert any(not torch.equal(states["a"][k], states["eager"][k]) for k in weights)
+
+
 def test_selection_prefers_a_policy_that_parks_then_the_lowest_cost():
     parks = {"success": 0.96, "cost_trial": 0.30}
     cheaper = {"success": 0.90, "cost_trial": 0.10}

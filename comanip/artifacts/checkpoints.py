@@ -22,6 +22,7 @@ from typing import Any
 
 import torch
 
+from comanip.artifacts.keys import digest
 from comanip.errors import UserError
 from comanip.utils import atomic_write, clean_json
 
@@ -162,3 +163,11 @@ def resolved(value: str, key: str) -> Path:
             f"give {key}=PATH"
         )
     return Path(value)
+
+
+def identity(value: str, key: str, kind: str) -> str:
+    """What a fitted checkpoint is, wherever it lies: its tensors' hash and its settings (the
+    file's bytes also hold locations, e.g. the trial store's path, so two caches with the
+    same model would key different artifacts built from it)."""
+    _, manifest = load_checkpoint(resolved(value, key), kind)
+    return digest({"tensors": manifest["tensor_sha256"], "config": manifest.get("config")})

@@ -26,8 +26,11 @@ rewarded); TorchRL resets them through ``"_reset"``.
 
 from __future__ import annotations
 
+import functools
 import math
+import os
 import secrets
+from pathlib import Path
 
 import torch
 from omegaconf import DictConfig
@@ -36,6 +39,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from comanip.artifacts.scalers import make_reward
+from comanip.config import ConfigError
 from comanip.humans.base import Person, make_human
 from comanip.intent.estimator import make_intent
 from comanip.sim.faults import make_faults
@@ -47,6 +51,38 @@ from comanip.sim.schedule import make_schedule
 from comanip.sim.task import Task, zone_width
 
 TRACE_KEYS = ("x", "v", "F_h", "F_r", "G_H", "K_HII", "d2t")
+
+
+def measured_tick(env: CoManipEnv, sim: dict, noise: torch.Tensor | None, P: torch.Tensor,
+                  J: torch.Tensor) -> torch.Tensor:  # fmt: skip
+    """One tick of every episode: the chunk's effort ``P`` and jerk ``J`` grow by the active
+    episodes' share; returns the tick's observation row (what the sensors say, in
+    OBS_CHANNELS' order). A free function of the env, not a method: compiled once
+    (``compiled_tick``), Dynamo guards on what the tick reads, not on which env it is, so a
+    new env of the same setup and size reuses the graph."""
+    active = ~sim["done"]
+    env._tick(sim, active, noise)
+    a = active.float()
+    dP = (sim["F_h"] * sim["v"]).abs() * env.dt
+    P += dP * a
+    J += env.jerk_meter.step(sim["v"]) * a
+    return torch.stack((sim["v_sensed"], sim["F_sensed"], sim["G_H"], sim["K_HII"]), -1)
+
+
+RECOMPILE_LIMIT = 64  # graphs per process: one per setup (person, estimator, recording) and size
+
+
+@functools.cache
+def compiled_tick():
+    """``measured_tick`` under ``torch.compile``, made once per process on first use (importing
+    Dynamo costs a second, which an eager run should not pay). Dynamo's default of 8 graphs a
+    function would silently run later setups eagerly (a process evaluating several people and
+    batch sizes needs more), hence the higher limit."""
+    import torch._dynamo
+
+    limit = torch._dynamo.config.recompile_limit
+    torch._dynamo.config.recompile_limit = max(limit, RECOMPILE_LIMIT)
+    return torch.compile(measured_tick)
 
 
 
@@ -96,6 +132,10 @@ class CoManipEnv(EnvBase):
         self.faults = make_faults(cfg)
         self.v_saturation = float(self.faults.levels.v_saturation) or None
         self.multipliers = torch.tensor(list(cfg.env.multipliers), dtype=torch.float32)
+        self.compiled = bool(cfg.env.get("compile", False))
+        self.noise_dims = int(getattr(self.human, "noise_dims", 0))
+        if self.compiled:
+            self._prepare_compile(cfg)
         self.decision_ticks = int(cfg.env.decision_ticks)
         self.obs_ticks = int(cfg.env.obs_ticks)
         self.record = bool(cfg.env.record if record is None else record)
@@ -111,6 +151,16 @@ class CoManipEnv(EnvBase):
         self._set_seed(self.seed)
         self._make_specs()
         self._allocate()
+        self._laid_out = False  # has a tick run (see _decide)
+
+    def _prepare_compile(self, cfg: DictConfig) -> None:
+        """A compiled tick hands the person its draws; Inductor's kernels go to the cache dir
+        (not /tmp) unless the user chose a place for them."""
+        if self.noise_dims < 1:
+            raise ConfigError("env.compile", (
+                f"the person {type(self.human).__name__} takes no up-front draws (no "
+                "noise_dims, comanip.humans.base): set env.compile=false"))  # fmt: skip
+        os.environ.setdefault("TORCHINDUCTOR_CACHE_DIR", str(Path(cfg.paths.cache) / "inductor"))
 
     # ------------------------------------------------------------------ specs and state
     def _make_specs(self) -> None:
@@ -273,17 +323,17 @@ class CoManipEnv(EnvBase):
         P = torch.zeros(self.n)
         J = torch.zeros(self.n)
         for j in range(self.decision_ticks):
-            active = ~sim["done"]
-            self._tick(sim, active)
-            dP = (sim["F_h"] * sim["v"]).abs() * self.dt
-            dJ = self.jerk_meter.step(sim["v"])
-            a = active.float()
-            P += dP * a
-            J += dJ * a
-            # the agent sees what the sensors say (OBS_CHANNELS' order)
-            self.chunk[:, j] = torch.stack(
-                (sim["v_sensed"], sim["F_sensed"], sim["G_H"], sim["K_HII"]), -1
-            )
+            # a compiled tick gets the person's draws from here: Dynamo cannot trace a draw
+            # from the env's generator (a fresh tensor each tick: a slice's offset would guard)
+            noise = None
+            if self.compiled:
+                noise = torch.randn(self.noise_dims, self.n, generator=self.rng)
+            # an env's first tick runs eagerly: it leaves the state laid out as every later
+            # tick finds it (inference tensors, the robot state's strided columns), so one
+            # graph serves them all instead of one more for each env's first tick
+            tick = compiled_tick() if self.compiled and self._laid_out else measured_tick
+            self.chunk[:, j] = tick(self, sim, noise, P, J)
+            self._laid_out = True
         sim["effort"] += P
         sim["jerk"] += J
         if self.reward.running:  # the sums since the episode's start, not the chunk's own
@@ -299,12 +349,16 @@ class CoManipEnv(EnvBase):
         store(self.sim, sim)
         return self._output(-cost, mask_done=sim["done"], P=P, J=J)
 
-    def _tick(self, sim: dict, active: torch.Tensor) -> None:
-        """One tick of every episode on the plain view of the env's state (see ``plain``)."""
+    def _tick(self, sim: dict, active: torch.Tensor, noise: torch.Tensor | None = None) -> None:
+        """One tick of every episode on the plain view of the env's state (see ``plain``);
+        ``noise``: the person's draws of this tick (a compiled tick), else it draws its own."""
         self.intent(sim)
         self.schedule(sim)
         sim["G_H"], _ = self.shield(sim["shield"], sim["G_H"], sim["F_sensed"], sim["v_sensed"])
-        self.human(sim, gen=self.rng)
+        if noise is None:
+            self.human(sim, gen=self.rng)
+        else:
+            self.human(sim, gen=self.rng, noise=noise)
         x, v, a = self._actuate(sim["shield"], sim["F_h"], sim["G_H"])
         sim["x"], sim["v"], sim["a"] = x, v, a
         sim["F_r"] = self.plant.robot_force(sim["F_h"], v, a)

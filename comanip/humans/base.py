@@ -11,7 +11,10 @@ A person is a TensorDict module over the env's per-tick state ``sim`` (batch ``[
   outside the zone, a recovery), drawing any per-trial randomness from the env's generator
   ``gen``;
 - ``n_subjects``: how many distinct people it can be (the synthetic panel: its subjects; the
-  learned C-VAE person: 1, one stochastic person; the population: the panel's).
+  learned C-VAE person: 1, one stochastic person; the population: the panel's);
+- ``noise_dims``: how many normal draws a tick takes per episode. A compiled tick
+  (``env.compile``) draws a whole decision's up front and hands each tick its
+  ``[noise_dims, N]`` slice as ``noise``; without it the person draws from ``gen``.
 
 The parametric panel (:mod:`comanip.humans.parametric`), the C-VAE person
 (:mod:`comanip.humans.cvae`) and the population of both (:mod:`comanip.humans.population`)
@@ -39,14 +42,17 @@ class Person(Protocol):
     @property
     def n_subjects(self) -> int: ...
 
+    @property
+    def noise_dims(self) -> int: ...
+
     def initial_state(self, batch: int) -> TensorDict: ...
 
     def reset(self, state: TensorDict, mask: torch.Tensor, subject: torch.Tensor,
               fitts_id: torch.Tensor, G_H0: torch.Tensor, gen: torch.Generator | None,
               x0: torch.Tensor) -> None: ...  # fmt: skip
 
-    def __call__(self, td: TensorDictBase, gen: torch.Generator | None = None) -> TensorDictBase:
-        ...
+    def __call__(self, td: TensorDictBase, gen: torch.Generator | None = None,
+                 noise: torch.Tensor | None = None) -> TensorDictBase: ...
 
 
 def make_human(cfg: DictConfig, dt: float) -> Person:

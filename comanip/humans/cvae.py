@@ -26,6 +26,7 @@ from torch import nn
 from comanip.artifacts.checkpoints import (
     CheckpointError,
     check_matches,
+    identity,
     load_checkpoint,
     resolved,
 )
@@ -92,11 +93,31 @@ class Decoder(nn.Module):
         self.latent = latent
         self.lstm = nn.LSTM(latent + n_condition, hidden, batch_first=True)
         self.out = nn.Linear(hidden, 1)
+        # the LSTM's own parameters (the same tensors: loading or training changes them in
+        # place) for ``cell``, which must not touch the module: Dynamo refuses an nn.LSTM
+        m = self.lstm
+        self._cell_weights = (m.weight_ih_l0, m.bias_ih_l0, m.weight_hh_l0, m.bias_hh_l0)
 
     def forward(self, z: torch.Tensor, condition: torch.Tensor, state=None):
         """``z`` [B, T, latent], ``condition`` [B, T, n] -> force [B, T], (h, c)."""
-        y, state = self.lstm(torch.cat((z, condition), -1), state)
+        x = torch.cat((z, condition), -1)
+        if torch.compiler.is_compiling() and x.shape[1] == 1 and state is not None:
+            y, state = self.cell(x, state)  # Dynamo cannot trace nn.LSTM (a compiled tick)
+        else:
+            y, state = self.lstm(x, state)
         return self.out(y)[..., 0], state
+
+    def cell(self, x: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]):
+        """One step of ``self.lstm`` written out (its gates in PyTorch's order i, f, g, o):
+        ``x`` [B, 1, in], ``state`` ([1, B, H], [1, B, H]); the same function as the module,
+        equal to float rounding."""
+        h, c = state
+        w_ih, b_ih, w_hh, b_hh = self._cell_weights
+        gates = x[:, 0] @ w_ih.T + b_ih + h[0] @ w_hh.T + b_hh
+        i, f, g, o = gates.chunk(4, -1)
+        c1 = torch.sigmoid(f) * c[0] + torch.sigmoid(i) * torch.tanh(g)
+        h1 = torch.sigmoid(o) * torch.tanh(c1)
+        return h1[:, None], (h1[None], c1[None])
 
 
 class CVAE(nn.Module):
@@ -239,6 +260,7 @@ class CVAEHuman(TensorDictModuleBase):
         # (stochastic) average person (comanip.humans.base.Person)
         self.people = people
         self.n_subjects = 1 if people is None else len(people)
+        self.noise_dims = model.decoder.latent  # the latent draw of a tick
 
     def initial_state(self, batch: int) -> TensorDict:
         state = {
@@ -267,13 +289,18 @@ class CVAEHuman(TensorDictModuleBase):
             state["person"][mask] = self.people[subject]
 
     @torch.no_grad()
-    def forward(self, td: TensorDictBase, gen: torch.Generator | None = None) -> TensorDictBase:
+    def forward(self, td: TensorDictBase, gen: torch.Generator | None = None,
+                noise: torch.Tensor | None = None) -> TensorDictBase:  # fmt: skip
+        """``noise``: this tick's ``[latent, N]`` draws from the env (a compiled tick)."""
         s = td["human"]
         d2t = self.D - td["x"]
         # the window's newest row is the last completed tick: its force, velocity, gain, d2t
         latest = torch.stack((td["F_h"], td["v"], s["G_prev"], d2t), -1)
         s["G_prev"] = td["G_H"].clone()
-        eps = torch.randn(len(d2t), self.model.decoder.latent, generator=gen)
+        if noise is None:
+            eps = torch.randn(len(d2t), self.model.decoder.latent, generator=gen)
+        else:
+            eps = noise.T
         F, s["window"], h, c = step(
             self.model, s["window"], s["h"][None], s["c"][None], latest, d2t, s["id"],
             xi(d2t, self.xi_0, self.xi_lambda), eps, s.get("person"),
@@ -290,8 +317,20 @@ def fit_settings(cfg: DictConfig) -> dict:
 
 
 def cache_path(cfg: DictConfig, data_hash: str) -> Path:
-    key = digest({"data": data_hash, "fit": fit_settings(cfg)})
+    parts = {"data": data_hash, "fit": fit_settings(cfg)}
+    if int(cfg.human.adaptive_trials) > 0:  # its data also holds the panel under these gains
+        parts["adaptive"] = adaptive_key(cfg)
+    key = digest(parts)
     return Path(cfg.paths.cache) / "human" / f"cvae-{key}.pt"
+
+
+def adaptive_key(cfg: DictConfig) -> dict:
+    """What decides the adaptive-gain trials beside the store: the estimator that drives the
+    gains (resolved: its content, wherever it lies), the panel, the schedule and the env's
+    multipliers."""
+    parts = {k: section_key(cfg, k) for k in ("panel", "schedule", "env", "safety")}
+    parts["intent"] = identity(cfg.intent.checkpoint, "intent.checkpoint", "intent")
+    return parts
 
 
 def build(conf: dict, n_subjects: int = 0) -> CVAE:
@@ -398,6 +437,10 @@ class CVAEHumanConfig:
     rollout_hold: float = 1.0  # s after a trial's end the cart must stay where it parked
     rollout_force_weight: float = 0.3  # force error vs position error in the rollout loss
     rollout_velocity_weight: float = 1.0  # velocity error (per 0.1 m/s) vs position error
+    # adaptive-gain trials added to the fixed-gain data (ours, docs/models.md): each subject of
+    # the store's panel this many times per ID under ANN-only and under random multipliers
+    # (the estimator's gains, which layer two acts on); 0: the fixed-gain protocol alone
+    adaptive_trials: int = field(default=0, metadata=KEY_UNLESS_DEFAULT)
     # latent noise far from the target, in latent standard units. 0.2 is calibrated: the
     # spread of F_ave across simulated episodes of one condition matches the spread across
     # one subject's trials (README); 1 (the prior's scale) drives the decoder off its
@@ -422,6 +465,7 @@ class CVAEHumanConfig:
         require(self.kl_weight >= 0, "kl_weight", "must be >= 0")
         require(self.force_input_noise >= 0, "force_input_noise", "must be >= 0")
         require(self.rollout_epochs >= 0, "rollout_epochs", "must be >= 0")
+        require(self.adaptive_trials >= 0, "adaptive_trials", "must be >= 0")
         require_positive(self, "rollout_batch", "rollout_lr")
         require(self.xi_0 >= 0, "xi_0", "must be >= 0")
         require_positive(self, "xi_lambda")

@@ -67,6 +67,7 @@ class ParametricHuman(TensorDictModuleBase):
 
     in_keys = ["x", "v", "G_H", "tick", "human"]
     out_keys = ["F_h", "human"]
+    noise_dims = 3  # normal draws a tick: motor noise (2), a corrective sub-movement's aim
 
     def __init__(
         self,
@@ -153,12 +154,16 @@ class ParametricHuman(TensorDictModuleBase):
         state["W"][mask] = self.D / (2.0**fitts_id - 1.0)
 
     # ------------------------------------------------------------------ one tick
-    def forward(self, td: TensorDictBase, gen: torch.Generator | None = None) -> TensorDictBase:
+    def forward(self, td: TensorDictBase, gen: torch.Generator | None = None,
+                noise: torch.Tensor | None = None) -> TensorDictBase:  # fmt: skip
+        """``noise``: this tick's ``[noise_dims, N]`` normal draws, drawn up front by the env
+        (a compiled tick); None: drawn here from ``gen``."""
         s = td["human"]
         p = dict(zip(SUBJECT_PARAMS, s["params"].unbind(1), strict=True))
         x_d, v_d = self._seen(s, td["x"], td["v"], td["tick"])
         G_i = self._perceived_gain(s, p, td["G_H"])
-        x_p, v_p, a_p = self._plan(s, p, x_d, v_d, gen)
+        aim = None if noise is None else noise[2]
+        x_p, v_p, a_p = self._plan(s, p, x_d, v_d, gen, aim)
         # impedance on the delayed error, scaled down (partly) when the robot helps more
         scale = (self.G_nom / G_i) ** p["compensation"]
         F_fb = scale * (p["stiffness"] * (x_p - x_d) + p["damping"] * (v_p - v_d))
@@ -166,7 +171,8 @@ class ParametricHuman(TensorDictModuleBase):
         F_ff = p["ff_accuracy"] * (v_p + self.tau * a_p) / (G_i * self.K)
         F_cmd = F_fb + F_ff
         s["F_cmd"] = F_cmd
-        F = F_cmd + self._motor_noise(s, p, F_cmd, gen) + self._tremor(s, p, td["tick"])
+        white = None if noise is None else noise[:2]
+        F = F_cmd + self._motor_noise(s, p, F_cmd, gen, white) + self._tremor(s, p, td["tick"])
         limit = p["force_limit"]
         td["F_h"] = F.clamp(-limit, limit)
         return td
@@ -185,21 +191,25 @@ class ParametricHuman(TensorDictModuleBase):
         s["G_hat"] = G_hat
         return (p["gain_bias"] * G_hat).clamp_min(1e-3)
 
-    def _plan(self, s: TensorDictBase, p: dict, x_d, v_d, gen) -> tuple[torch.Tensor, ...]:
+    def _plan(self, s: TensorDictBase, p: dict, x_d, v_d, gen,
+              aim_noise: torch.Tensor | None = None) -> tuple[torch.Tensor, ...]:  # fmt: skip
         """The minimum-jerk sub-movement's position, velocity and acceleration now.
 
         The plan advances in its own phase: when it asks for more force than the person can
         give, it slows down (by the ratio of the two, last tick's). Once a sub-movement has
         ended and the cart is seen nearly still outside the zone, a corrective one starts
-        towards the zone centre."""
+        towards the zone centre. With ``aim_noise`` (drawn up front) that branch is taken
+        for every episode and selected per episode: no data-dependent ``if``, one graph."""
         dt, T, dx = self.dt, s["plan_T"], s["plan_dx"]
         rate = (p["force_limit"] / s["F_cmd"].abs().clamp_min(1e-6)).clamp(self.min_rate, 1.0) / T
         phase = s["plan_s"] + rate * dt
         idle = s["plan_idle"] + dt * (phase >= 1.0).float()
         outside = (x_d - self.D).abs() > 0.4 * s["W"]
         redo = (idle > self.dwell) & outside & (v_d.abs() < self.settle_speed)
-        if bool(redo.any()):
-            aim = self.D + self.correction_aim * s["W"] * torch.randn(x_d.shape, generator=gen)
+        if aim_noise is not None or bool(redo.any()):
+            if aim_noise is None:
+                aim_noise = torch.randn(x_d.shape, generator=gen)
+            aim = self.D + self.correction_aim * s["W"] * aim_noise
             s["plan_x0"] = torch.where(redo, x_d, s["plan_x0"])
             dx = torch.where(redo, aim - x_d, dx)
             s["plan_dx"] = dx
@@ -213,9 +223,11 @@ class ParametricHuman(TensorDictModuleBase):
         pos, vel, acc = min_jerk(phase)
         return s["plan_x0"] + dx * pos, dx * vel * rate, dx * acc * rate * rate
 
-    def _motor_noise(self, s: TensorDictBase, p: dict, F_cmd: torch.Tensor, gen) -> torch.Tensor:
+    def _motor_noise(self, s: TensorDictBase, p: dict, F_cmd: torch.Tensor, gen,
+                     white: torch.Tensor | None = None) -> torch.Tensor:  # fmt: skip
         """Signal-dependent motor noise plus a floor, low-passed."""
-        white = torch.randn((2,) + F_cmd.shape, generator=gen)
+        if white is None:
+            white = torch.randn((2,) + F_cmd.shape, generator=gen)
         drive = self.noise_gain * (
             p["noise_sd"] * F_cmd.abs() * white[0] + p["noise_floor"] * white[1]
         )

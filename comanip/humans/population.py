@@ -41,6 +41,7 @@ class PopulationHuman(TensorDictModuleBase):
         self.members = {"cvae": learned, "parametric": panel}
         self.cvae_weight = float(cvae_weight)
         self.n_subjects = max(learned.n_subjects, panel.n_subjects)
+        self.noise_dims = learned.noise_dims + panel.noise_dims  # in MEMBERS' order
 
     def initial_state(self, batch: int) -> TensorDict:
         state = {name: m.initial_state(batch) for name, m in self.members.items()}
@@ -56,12 +57,15 @@ class PopulationHuman(TensorDictModuleBase):
         for name, m in self.members.items():
             m.reset(state[name], mask, subject % m.n_subjects, fitts_id, G_H0, gen, x0)
 
-    def forward(self, td: TensorDictBase, gen: torch.Generator | None = None) -> TensorDictBase:
+    def forward(self, td: TensorDictBase, gen: torch.Generator | None = None,
+                noise: torch.Tensor | None = None) -> TensorDictBase:  # fmt: skip
         s = td["human"]
-        forces = []
+        forces, start = [], 0
         for name, m in self.members.items():
             view = {**{k: td[k] for k in SHARED}, "human": s[name]}
-            forces.append(m(view, gen=gen)["F_h"])
+            mine = None if noise is None else noise[start : start + m.noise_dims]
+            start += m.noise_dims
+            forces.append(m(view, gen=gen, noise=mine)["F_h"])
         td["F_h"] = torch.where(s["member"] == 0, forces[0], forces[1])
         return td
 

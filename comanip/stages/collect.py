@@ -84,13 +84,15 @@ def protocol(cfg: DictConfig) -> list[dict]:
 def panel_config(cfg: DictConfig) -> DictConfig:
     """The config the protocol runs under: the synthetic panel with fixed gains (whatever
     person, agent or intent estimator ``cfg`` has chosen for its own stage)."""
-    return derive(
+    out = derive(
         cfg,
         agent=FixedAgentConfig(gain="nom"),
         intent=NoIntentConfig(window=int(cfg.intent.window)),
         human=ParametricHumanConfig(),
         reward=RewardConfig(scalers="none"),  # a store records no reward
     )
+    out.env.compile = False  # the store's key has no env: always the eager tick's stream
+    return out
 
 
 def collect_synthetic(cfg: DictConfig, progress: bool = True) -> tuple[list[dict], list[dict]]:

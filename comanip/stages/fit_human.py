@@ -21,11 +21,11 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from comanip.agents.policies import FixedAgentConfig
+from comanip.agents.policies import AnnAgentConfig, FixedAgentConfig, RandomPolicy, make_policy
 from comanip.artifacts.checkpoints import load_checkpoint, save_checkpoint
 from comanip.artifacts.store import TrialStore
 from comanip.config import CONDITIONS as FIXED
-from comanip.config import derive, schema_of, validate
+from comanip.config import FITTS_IDS, ConfigError, RewardConfig, derive, schema_of, validate
 from comanip.episodes.analysis import normalized_profile, trial_metrics
 from comanip.episodes.rollout import measure, run_episodes
 from comanip.humans.cvae import (
@@ -39,7 +39,8 @@ from comanip.humans.cvae import (
     step,
     whom,
 )
-from comanip.intent.estimator import NoIntentConfig
+from comanip.humans.parametric import ParametricHumanConfig
+from comanip.intent.estimator import NoIntentConfig, switched_on
 from comanip.progress import Progress
 from comanip.reporting.human import (
     fig_fidelity_metrics,
@@ -87,6 +88,43 @@ def batch_tensors(seqs: list[torch.Tensor], window: int):
     return windows, windows[:, :, -1, 3], target, mask
 
 
+ADAPTIVE_CONTROLLERS = ("ann", "random")  # who drives the gains of the adaptive-gain trials
+
+
+def adaptive_gain_trials(cfg: DictConfig, store: TrialStore,
+                         progress: bool = True) -> list[dict]:  # fmt: skip
+    """``human.adaptive_trials`` trials per subject and ID of the store's panel under each of
+    ``ADAPTIVE_CONTROLLERS`` (ANN-only; ANN with a uniformly random multiplier each decision),
+    recorded as the store records its trials: the person's response to the gain changes layer
+    two makes, which the fixed-gain protocol never shows it (a deviation from the thesis)."""
+    if not str(store.manifest.get("source", "")).startswith("synthetic"):
+        raise ConfigError("human.adaptive_trials", (
+            "simulates the store's synthetic panel under adaptive gains; the store "
+            f"{store.path} holds recorded trials (source {store.manifest.get('source')}): set "
+            "human.adaptive_trials=0"))  # fmt: skip
+    k = int(cfg.human.adaptive_trials)
+    subjects = sorted({int(t["subject"]) for t in store.trials})
+    cells = [(s, fid) for s in subjects for fid in FITTS_IDS for _ in range(k)]
+    base = derive(cfg, human=ParametricHumanConfig(), agent=AnnAgentConfig(),
+                  intent=switched_on(cfg.intent), reward=RewardConfig(scalers="none"))  # fmt: skip
+    base.env.compile = False  # the eager tick's random stream, whatever runs the rest
+    reset = {"subject": torch.tensor([s for s, _ in cells]),
+             "fitts_id": torch.tensor([float(f) for _, f in cells])}  # fmt: skip
+    D, out = float(cfg.task.D), []
+    for n, controller in enumerate(ADAPTIVE_CONTROLLERS):
+        seed = int(cfg.source.seed) + 1 + n  # not the store's own episodes
+        policy = (RandomPolicy(len(base.env.multipliers), seed) if controller == "random"
+                  else make_policy(base))  # fmt: skip
+        eps = run_episodes(base, len(cells), seed=seed, batch=len(cells), policy=policy,
+                           reset=reset, progress=progress, desc=f"adaptive trials ({controller})")
+        for i, (subject, fid) in enumerate(cells):
+            a = {key: eps.trace(i, key).astype(np.float32) for key in ("F_h", "v", "G_H", "x")}
+            channels = np.stack([a["F_h"], a["v"], a["G_H"], D - a["x"]], 1)
+            out.append({"subject": subject, "id": fid, "controller": controller,
+                        "channels": torch.from_numpy(channels)})  # fmt: skip
+    return out
+
+
 def split(idx: list[int], fraction: float, seed: int) -> tuple[list[int], list[int]]:
     perm = torch.randperm(len(idx), generator=torch.Generator().manual_seed(seed))
     order = [idx[i] for i in perm]
@@ -123,31 +161,36 @@ def _person(model, subjects: list[int] | None) -> torch.Tensor | None:
     return None if subjects is None else model.person(torch.tensor(subjects))
 
 
-def subject_index(store: TrialStore, trials: list[int]) -> dict:
-    """Each of the store's subjects (of ``trials``) -> an index of the model's subject vectors."""
-    return {s: k for k, s in enumerate(sorted({store.trials[i]["subject"] for i in trials}))}
-
-
 def fit_model(
     cfg: DictConfig, store: TrialStore, cache_to: Path | None = None, progress: bool = True
 ) -> tuple[object, dict]:
     """Train on the fixed-gain trials; returns (model, metrics), writes the checkpoint.
 
     Teacher forcing first (the encoder reads the recorded window, the decoder predicts the next
-    force), then closed-loop fine-tuning (the person drives the plant); docs/models.md."""
+    force), then closed-loop fine-tuning (the person drives the plant); docs/models.md. With
+    ``human.adaptive_trials`` the panel's trials under adaptive gains join both, split by trial
+    as the fixed-gain ones are."""
     h = cfg.human
     fixed = [i for i, t in enumerate(store.trials) if t["condition"] in FIXED]
     if len(fixed) < 4:
         raise ValueError("human: the store needs fixed-gain trials (min/nom/max) to fit the C-VAE")
     train_idx, val_idx = split(fixed, float(h.train_fraction), int(h.fit_seed))
-    torch.manual_seed(int(h.fit_seed))
-    index = subject_index(store, fixed)
-    model = build(fit_settings(cfg), len(index))
     seqs = {i: trial_channels(store, i) for i in fixed}
     ids = {i: float(store.trials[i]["id"]) for i in fixed}
+    whose = {i: store.trials[i]["subject"] for i in fixed}
+    adaptive: list[int] = []  # indices after the store's own
+    if int(h.adaptive_trials) > 0:
+        for k, t in enumerate(adaptive_gain_trials(cfg, store, progress), len(store.trials)):
+            seqs[k], ids[k], whose[k] = t["channels"], float(t["id"]), t["subject"]
+            adaptive.append(k)
+        more_train, more_val = split(adaptive, float(h.train_fraction), int(h.fit_seed))
+        train_idx, val_idx = train_idx + more_train, val_idx + more_val
+    torch.manual_seed(int(h.fit_seed))
+    index = {s: k for k, s in enumerate(sorted(set(whose.values())))}
+    model = build(fit_settings(cfg), len(index))
     subj = None  # each trial's subject index, with subject identity
     if model.subjects is not None:
-        subj = {i: index[store.trials[i]["subject"]] for i in fixed}
+        subj = {i: index[whose[i]] for i in seqs}
     stacked = torch.cat([seqs[i] for i in train_idx])
     model.mean.copy_(stacked.mean(0))
     model.std.copy_(stacked.std(0).clamp_min(1e-6))
@@ -167,6 +210,7 @@ def fit_model(
         "epochs_run": len(history),
         "train_trials": len(train_idx),
         "validation_trials": len(val_idx),
+        "adaptive_trials": len(adaptive),  # of those, simulated under adaptive gains
         "data_hash": store.data_hash,
         "history": history,
         "rollout_history": rollout_history,
@@ -247,8 +291,10 @@ def cached_metrics(path: Path) -> dict:
 # --------------------------------------------------------------------------- closed loop
 def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: float,
                  velocity_weight: float = 0.0, subjects: list[int] | None = None):  # fmt: skip
-    """Free-running loss: the person drives the (differentiable) plant from rest at each
-    trial's gain; the simulated cart must follow the recorded one and stay where it parked.
+    """Free-running loss: the person drives the (differentiable) plant from rest under each
+    trial's recorded gain (constant in a fixed-gain trial, replayed tick by tick in an
+    adaptive-gain one); the simulated cart must follow the recorded one and stay where it
+    parked.
 
     Teacher forcing alone trains a person that never has to recover from its own errors
     (exposure bias): in closed loop it stops short of the zone and never corrects.
@@ -260,12 +306,14 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
     F_rec = torch.zeros(B, T)
     mask_x = torch.zeros(B, T)
     mask_F = torch.zeros(B, T)
-    G = torch.stack([s[0, 2] for s in seqs])
+    G_rec = torch.zeros(B, T)  # the recorded gain, replayed (held at its last value after)
     D = float(seqs[0][0, 3])  # d2t at rest = D (the cart starts at x = 0)
     for b, s in enumerate(seqs):
         n = len(s)
         x_rec[b, :n] = D - s[:, 3]
         x_rec[b, n:] = D - s[-1, 3]  # parked: it stays there
+        G_rec[b, :n] = s[:, 2]
+        G_rec[b, n:] = s[-1, 2]
         F_rec[b, :n] = s[:, 0]
         v_rec[b, :n] = s[:, 1]
         mask_x[b, : n + extend] = 1.0
@@ -273,7 +321,7 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
     fitts_id = torch.tensor(ids, dtype=torch.float32)
     state = plant.initial_state(B)
     win = torch.zeros(B, window, len(CHANNELS))
-    win[..., 2] = G[:, None]
+    win[..., 2] = G_rec[:, :1]
     win[..., 3] = D
     hidden = model.decoder.lstm.hidden_size
     h = torch.zeros(1, B, hidden)
@@ -283,11 +331,12 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
     v = torch.zeros(B)
     xs, vs, Fs = [], [], []
     person = _person(model, subjects)
-    for _ in range(T):
+    for t in range(T):
         d2t = D - x
-        latest = torch.stack((F, v, G, d2t), -1)
+        # as in the env: the window's newest row holds the last tick's gain, the plant this one's
+        latest = torch.stack((F, v, G_rec[:, max(t - 1, 0)], d2t), -1)
         F, win, h, c = step(model, win, h, c, latest, d2t, fitts_id, None, None, person)
-        x, v, _ = plant.step(state, F, G)
+        x, v, _ = plant.step(state, F, G_rec[:, t])
         xs.append(x)
         vs.append(v)
         Fs.append(F)

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from comanip.artifacts.checkpoints import check_given, load_checkpoint, resolved
+from comanip.artifacts.checkpoints import check_given, identity
 from comanip.artifacts.keys import USE, digest, section_key
 from comanip.artifacts.scalers import make_reward
 from comanip.artifacts.store import DataError, TrialStore
@@ -56,7 +56,7 @@ def prepare(cfg: DictConfig, *, skip: tuple[str, ...] = (), store: bool = False,
         if _wants(out.reward.scalers, "scalers", skip):
             out.reward.scalers = str(_cached(out, the_store(), pareto.cache_path, _fit_scalers,
                                              "Pareto analysis", say))  # fmt: skip
-        if out.intent.kind == "ann" and _wants(out.intent.checkpoint, "intent", skip):
+        if _uses_estimator(out) and _wants(out.intent.checkpoint, "intent", skip):
             out.intent.checkpoint = str(_cached(out, the_store(), estimator.cache_path,
                                                 _fit_intent, "intent estimator", say))  # fmt: skip
         if cvae.learned(out) and _wants(out.human.checkpoint, "human", skip):
@@ -67,8 +67,15 @@ def prepare(cfg: DictConfig, *, skip: tuple[str, ...] = (), store: bool = False,
     return out
 
 
+def _uses_estimator(cfg: DictConfig) -> bool:
+    """The estimator runs in the env, or its gains made part of the learned person's data
+    (``human.adaptive_trials``; the same fit settings whether ``intent`` is on or not)."""
+    learns_adaptive = cvae.learned(cfg) and int(cfg.human.get("adaptive_trials", 0)) > 0
+    return cfg.intent.kind == "ann" or learns_adaptive
+
+
 def _check_given_paths(cfg: DictConfig, skip: tuple[str, ...]) -> None:
-    uses = {"intent.checkpoint": cfg.intent.kind == "ann" and "intent" not in skip,
+    uses = {"intent.checkpoint": _uses_estimator(cfg) and "intent" not in skip,
             "human.checkpoint": cvae.learned(cfg) and "human" not in skip,
             "agent.checkpoint": cfg.agent.kind == "ddqn" and "agent" not in skip}  # fmt: skip
     for key, used in uses.items():
@@ -142,23 +149,15 @@ def training_key(cfg: DictConfig) -> str:
         "scalers": reward.scalers.to_dict() if reward.scalers else None,
     }
     if cvae.learned(cfg):  # the fitted model itself
-        parts["human_checkpoint"] = _content_hash(cfg.human.checkpoint, "human.checkpoint",
+        parts["human_checkpoint"] = identity(cfg.human.checkpoint, "human.checkpoint",
                                                   "human")  # fmt: skip
     if cfg.human.kind != "cvae":  # the synthetic people (alone or in the population)
         parts["panel"] = section_key(cfg, "panel", USE)
     if cfg.train.validation == "panel":  # best.pt is picked on people of this panel
         parts["validation_panel"] = section_key(cfg, "panel", USE)
     if cfg.intent.kind != "none":
-        parts["intent"] = _content_hash(cfg.intent.checkpoint, "intent.checkpoint", "intent")
+        parts["intent"] = identity(cfg.intent.checkpoint, "intent.checkpoint", "intent")
     return digest(parts)
-
-
-def _content_hash(value: str, key: str, kind: str) -> str:
-    """What a fitted checkpoint is, wherever it lies: its tensors' hash and its settings (the
-    file's bytes also hold locations, e.g. the trial store's path, so two caches with the
-    same model would key different agents)."""
-    _, manifest = load_checkpoint(resolved(value, key), kind)
-    return digest({"tensors": manifest["tensor_sha256"], "config": manifest.get("config")})
 
 
 def agent_run_dir(cfg: DictConfig) -> Path:
