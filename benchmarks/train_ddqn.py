@@ -3,6 +3,7 @@ fast one side by side in one run: wall time, its simulation and update shares, r
 
     python benchmarks/train_ddqn.py                          # both paths, thesis scale
     python benchmarks/train_ddqn.py --paths fast agent.episodes=2000
+    python benchmarks/train_ddqn.py --paths fast,compiled
     python benchmarks/train_ddqn.py --baseline-src /path/to/older/checkout
 
 Paths (overrides on ``agent=ddqn id=6``):
@@ -10,7 +11,9 @@ Paths (overrides on ``agent=ddqn id=6``):
 - ``before``: the defaults (the settings from before the speed work): 128 episodes at once,
   256 updates per batch, fp32 updates;
 - ``fast``: ``experiment=fast_training``: bf16 updates, 1024 episodes at once, 1024 updates
-  per batch (half the updates per decision).
+  per batch (half the updates per decision);
+- ``compiled``: ``fast`` with the compiled tick (``env.compile=true``; opt-in: ``--paths
+  fast,compiled``).
 
 ``--baseline-src`` also runs ``before`` in a subprocess on another checkout of the package
 (its code, these settings), so that the code's own changes are measured too. Prerequisites
@@ -37,6 +40,7 @@ BASE = ["agent=ddqn", "id=6", "logger=none", "train.progress=false"]
 PATHS = {
     "before": ["agent.envs=128", "agent.updates_per_batch=256", "agent.precision=fp32"],
     "fast": ["experiment=fast_training"],
+    "compiled": ["experiment=fast_training", "env.compile=true"],
 }
 
 
@@ -64,7 +68,8 @@ def train_elsewhere(src: Path, overrides: list[str]) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--paths", default="before,fast", help="comma-separated: before, fast")
+    parser.add_argument("--paths", default="before,fast",
+                        help="comma-separated: before, fast, compiled")
     parser.add_argument("--baseline-src", type=Path, default=None,
                         help="a checkout of an earlier commit: run 'before' on its code too")
     parser.add_argument("overrides", nargs="*", help="applied to every path")

@@ -193,8 +193,8 @@ class EnvConfig:
     # keep every tick (x, v, F_h, F_r, G_H, K_HII, d2t) for analysis
     record: bool = field(default=False, metadata=NOT_IN_KEY)
     jerk_cutoff: float = 10.0  # Hz, first-order low-pass on v before differencing for jerk
-    # one torch.compile'd graph per tick (docs/performance.md): the people's noise of a whole
-    # decision is then drawn up front, so the same seed gives other (equally distributed)
+    # one torch.compile'd graph per tick (docs/performance.md): the people's draws are then
+    # made by the env before each tick, so the same seed gives other (equally distributed)
     # episodes than the eager tick: in the keys of what is simulated (agents), not of fits
     compile: bool = field(default=False, metadata=USE_UNLESS_DEFAULT)
 

@@ -266,7 +266,7 @@ def compiled_cfg():
 
 def test_compiled_tick_is_one_seeded_graph_that_computes_what_the_eager_tick_does(
         compiled_cfg, monkeypatch):  # fmt: skip
-    """No graph breaks (the people's draws come up front, no data-dependent branch); a new env
+    """No graph breaks (the people's draws handed in, no data-dependent branch); a new env
     of the same size compiles nothing; the same seed gives the same episodes; and the eager
     tick handed the same up-front draws (``compiled_tick`` swapped for the plain function)
     follows the compiled one to float rounding."""

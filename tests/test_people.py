@@ -71,7 +71,7 @@ def test_both_person_models_implement_the_declared_interface(human_checkpoint):
         assert (env.sim["subject"] < env.human.n_subjects).all() and td["obs"].shape[0] == 2
 
 
-def test_draws_handed_in_up_front_are_the_draws_it_would_make():
+def test_draws_handed_in_are_the_draws_it_would_make():
     """The parametric person with its tick's draws given (``noise``, a compiled tick) pushes
     exactly as with the same numbers drawn from a generator, with and without a corrective
     sub-movement starting (the aim's draw comes first, then the motor noise's)."""

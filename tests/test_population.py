@@ -55,7 +55,7 @@ def test_each_episode_follows_the_member_it_drew(human_checkpoint):
     assert not torch.equal(alone[0], alone[1])
 
 
-def test_drawn_up_front_each_member_takes_its_own_slice_of_the_draws(human_checkpoint):
+def test_handed_its_draws_each_member_takes_its_own_rows(human_checkpoint):
     """A compiled tick hands the population ``[noise_dims, N]`` draws: the learned member the
     first ``latent`` rows, the panel's people the rest (comanip.humans.base)."""
     cfg = population_cfg(human_checkpoint)

@@ -13,8 +13,8 @@ A person is a TensorDict module over the env's per-tick state ``sim`` (batch ``[
 - ``n_subjects``: how many distinct people it can be (the synthetic panel: its subjects; the
   learned C-VAE person: 1, one stochastic person; the population: the panel's);
 - ``noise_dims``: how many normal draws a tick takes per episode. A compiled tick
-  (``env.compile``) draws a whole decision's up front and hands each tick its
-  ``[noise_dims, N]`` slice as ``noise``; without it the person draws from ``gen``.
+  (``env.compile``) draws them before each tick, outside the graph, and hands them in as
+  ``noise`` (``[noise_dims, N]``); without it the person draws from ``gen``.
 
 The parametric panel (:mod:`comanip.humans.parametric`), the C-VAE person
 (:mod:`comanip.humans.cvae`) and the population of both (:mod:`comanip.humans.population`)

@@ -156,7 +156,7 @@ class ParametricHuman(TensorDictModuleBase):
     # ------------------------------------------------------------------ one tick
     def forward(self, td: TensorDictBase, gen: torch.Generator | None = None,
                 noise: torch.Tensor | None = None) -> TensorDictBase:  # fmt: skip
-        """``noise``: this tick's ``[noise_dims, N]`` normal draws, drawn up front by the env
+        """``noise``: this tick's ``[noise_dims, N]`` normal draws, made by the env before it
         (a compiled tick); None: drawn here from ``gen``."""
         s = td["human"]
         p = dict(zip(SUBJECT_PARAMS, s["params"].unbind(1), strict=True))
@@ -198,7 +198,7 @@ class ParametricHuman(TensorDictModuleBase):
         The plan advances in its own phase: when it asks for more force than the person can
         give, it slows down (by the ratio of the two, last tick's). Once a sub-movement has
         ended and the cart is seen nearly still outside the zone, a corrective one starts
-        towards the zone centre. With ``aim_noise`` (drawn up front) that branch is taken
+        towards the zone centre. With ``aim_noise`` given (a compiled tick) that branch is taken
         for every episode and selected per episode: no data-dependent ``if``, one graph."""
         dt, T, dx = self.dt, s["plan_T"], s["plan_dx"]
         rate = (p["force_limit"] / s["F_cmd"].abs().clamp_min(1e-6)).clamp(self.min_rate, 1.0) / T
