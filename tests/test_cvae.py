@@ -218,13 +218,19 @@ def small_store(tmp_path_factory):
     return cfg, resolve_store(cfg, progress=False, say=lambda *_: None)
 
 
-def test_adaptive_gain_trials_record_the_panel_under_the_estimators_gains(small_store,
-                                                                           intent_checkpoint):
+def test_adaptive_gain_trials_record_the_panel_under_the_estimators_gains(small_store, tmp_path):
     import numpy as np
 
+    from comanip.intent.estimator import IntentNet
+    from comanip.intent.estimator import fit_settings as intent_settings
     from comanip.stages.fit_human import ADAPTIVE_CONTROLLERS, adaptive_gain_trials
 
     cfg, store = small_store
+    # an untrained estimator of its own seed (the shared fixture's weights depend on test order)
+    torch.manual_seed(0)
+    intent_checkpoint = tmp_path / "intent.pt"
+    net = IntentNet(cfg.intent.window, list(cfg.intent.hidden), cfg.intent.leaky_slope)
+    save_checkpoint(intent_checkpoint, "intent", net.state_dict(), {"config": intent_settings(cfg)})
     cfg = comanip.compose(["human=cvae", f"paths.cache={cfg.paths.cache}", "source.sessions=1",
                            "human.adaptive_trials=2", f"intent.checkpoint={intent_checkpoint}"])
     trials = adaptive_gain_trials(cfg, store, progress=False)

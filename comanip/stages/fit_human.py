@@ -25,7 +25,7 @@ from comanip.agents.policies import AnnAgentConfig, FixedAgentConfig, RandomPoli
 from comanip.artifacts.checkpoints import load_checkpoint, save_checkpoint
 from comanip.artifacts.store import TrialStore
 from comanip.config import CONDITIONS as FIXED
-from comanip.config import FITTS_IDS, ConfigError, RewardConfig, derive, schema_of, validate
+from comanip.config import FITTS_IDS, ConfigError, derive, schema_of, validate
 from comanip.episodes.analysis import normalized_profile, trial_metrics
 from comanip.episodes.rollout import measure, run_episodes
 from comanip.humans.cvae import (
@@ -39,7 +39,6 @@ from comanip.humans.cvae import (
     step,
     whom,
 )
-from comanip.humans.parametric import ParametricHumanConfig
 from comanip.intent.estimator import NoIntentConfig, switched_on
 from comanip.progress import Progress
 from comanip.reporting.human import (
@@ -48,6 +47,7 @@ from comanip.reporting.human import (
     fig_subject_spread,
 )
 from comanip.sim.task import zone_width
+from comanip.stages.collect import panel_config
 from comanip.stages.fidelity import FLOORS, RECOVERY_LIMIT
 from comanip.stages.fidelity import report as adaptive_report
 from comanip.utils import EarlyStopping, seed_everything, write_json
@@ -61,11 +61,14 @@ BETWEEN_BAND, WITHIN_FACTOR = 0.30, 3.0
 
 
 # --------------------------------------------------------------------------- data
-def trial_channels(store: TrialStore, i: int) -> torch.Tensor:
-    a = store.trial(i)
-    D = float(store.manifest["D"])
+def channels(a: dict, D: float) -> torch.Tensor:
+    """A trial's per-tick arrays -> the model's CHANNELS ``[T, 4]``."""
     x = np.stack([a["F_h"], a["v"], a["G_H"], D - a["x"]], 1)
     return torch.from_numpy(x.astype(np.float32))
+
+
+def trial_channels(store: TrialStore, i: int) -> torch.Tensor:
+    return channels(store.trial(i), float(store.manifest["D"]))
 
 
 def batch_tensors(seqs: list[torch.Tensor], window: int):
@@ -105,9 +108,8 @@ def adaptive_gain_trials(cfg: DictConfig, store: TrialStore,
     k = int(cfg.human.adaptive_trials)
     subjects = sorted({int(t["subject"]) for t in store.trials})
     cells = [(s, fid) for s in subjects for fid in FITTS_IDS for _ in range(k)]
-    base = derive(cfg, human=ParametricHumanConfig(), agent=AnnAgentConfig(),
-                  intent=switched_on(cfg.intent), reward=RewardConfig(scalers="none"))  # fmt: skip
-    base.env.compile = False  # the eager tick's random stream, whatever runs the rest
+    # the store's own setup (the panel's people, the eager tick) under the estimator's gains
+    base = derive(panel_config(cfg), agent=AnnAgentConfig(), intent=switched_on(cfg.intent))
     reset = {"subject": torch.tensor([s for s, _ in cells]),
              "fitts_id": torch.tensor([float(f) for _, f in cells])}  # fmt: skip
     D, out = float(cfg.task.D), []
@@ -118,10 +120,9 @@ def adaptive_gain_trials(cfg: DictConfig, store: TrialStore,
         eps = run_episodes(base, len(cells), seed=seed, batch=len(cells), policy=policy,
                            reset=reset, progress=progress, desc=f"adaptive trials ({controller})")
         for i, (subject, fid) in enumerate(cells):
-            a = {key: eps.trace(i, key).astype(np.float32) for key in ("F_h", "v", "G_H", "x")}
-            channels = np.stack([a["F_h"], a["v"], a["G_H"], D - a["x"]], 1)
+            a = {key: eps.trace(i, key) for key in ("F_h", "v", "G_H", "x")}
             out.append({"subject": subject, "id": fid, "controller": controller,
-                        "channels": torch.from_numpy(channels)})  # fmt: skip
+                        "channels": channels(a, D)})  # fmt: skip
     return out
 
 
