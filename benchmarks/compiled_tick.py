@@ -4,9 +4,10 @@
 
 Three setups (the parametric person alone; with the ANN estimator; the C-VAE person with the
 estimator), each size, eager and compiled envs built side by side and measured alternately
-for ``--rounds`` rounds (the machines are noisy). The first decision of a compiled env is
-timed apart: it compiles (once per process, setup and size). Networks are freshly initialized
-ones of the default shapes (weights do not change the cost). Prints a Markdown table.
+for ``--rounds`` rounds (the machines are noisy). The first compiled decision (an env's
+second: its first runs eagerly) is timed apart: it compiles, once per process, setup and size
+(``env.compile_ticks`` ticks a graph). Networks are freshly initialized ones of the default
+shapes (weights do not change the cost). Prints a Markdown table.
 """
 
 from __future__ import annotations
@@ -41,9 +42,10 @@ def setups(tmp: Path) -> dict[str, list[str]]:
 
 
 def first_decision(cfg, n: int) -> float:
-    """Seconds of a new env's first decision (a compiled env compiles there, once)."""
+    """Seconds of a new env's first compiled decision (its second: an env's first decision
+    runs eagerly), where the process compiles the graph, once."""
     env = comanip.make_env(cfg, batch_size=n, prepare=True)
-    td = env.reset()
+    td = env.step(env.reset().set("action", torch.full((n,), NOMINAL)))["next"]
     start = time.perf_counter()
     env.step(td.set("action", torch.full((n,), NOMINAL)))
     return time.perf_counter() - start

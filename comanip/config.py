@@ -32,6 +32,8 @@ USE_ONLY = {"key": "use"}  # not the fitted model of its section, but what is bu
 # only when set to something else, so what was cached before it stays valid
 KEY_UNLESS_DEFAULT = {"key": "fit", "unless_default": True}
 USE_UNLESS_DEFAULT = {"key": "use", "unless_default": True}  # the same, for a USE_ONLY field
+# a USE_ONLY field that matters only with the env's compiled tick (in the key only then)
+USE_WITH_COMPILE = {"key": "use", "only_with": "compile"}
 
 
 class ConfigError(UserError):
@@ -197,6 +199,9 @@ class EnvConfig:
     # made by the env before each tick, so the same seed gives other (equally distributed)
     # episodes than the eager tick: in the keys of what is simulated (agents), not of fits
     compile: bool = field(default=False, metadata=USE_UNLESS_DEFAULT)
+    # ticks per compiled graph: Inductor fuses across them (fewer, larger kernels) and Dynamo
+    # checks its guards once per graph, at a compile time that grows with it (~8 s a tick)
+    compile_ticks: int = field(default=8, metadata=USE_WITH_COMPILE)
 
     def validate(self) -> None:
         require(self.decision_ticks >= 1, "decision_ticks", "must be >= 1")
@@ -208,6 +213,7 @@ class EnvConfig:
         require(len(self.multipliers) >= 1, "multipliers", "needs at least one multiplier")
         require(1.0 in self.multipliers, "multipliers", "must contain 1.0 (the ANN-only action)")
         require_positive(self, "jerk_cutoff")
+        require(self.compile_ticks >= 1, "compile_ticks", "must be >= 1")
 
 
 @dataclass

@@ -31,10 +31,11 @@ def test_training_key_follows_the_person_and_how_it_is_simulated(tmp_path, inten
     assert key() == base and key("eval.episodes=7", "train.progress=false") == base
     assert key("reward.time_cost=0") == base  # agents of the thesis' reward keep their key
     assert key("env.compile=false") == base  # ... and those of the eager tick
+    assert key("env.compile_ticks=4") == base  # (its graph length matters only compiled)
     changed = [key(human=b), key("human.xi_0=0.5"), key("human.xi_lambda=0.1"),
                key("human.force_limit=100"), key("seed=1"), key("id=4"), key("reward.w=0.5"),
                key("agent.lr=0.001"), key("reward.time_cost=0.05"),
-               key("env.compile=true")]  # fmt: skip
+               key("env.compile=true"), key("env.compile=true", "env.compile_ticks=4")]  # fmt: skip
     assert base not in changed and len(set(changed)) == len(changed)
     # the same fitted person in another cache (its manifest names another store folder)
     (tmp_path / "elsewhere").mkdir()

@@ -118,6 +118,7 @@ def test_top_level_id_and_seed(compose_cfg):
         ("reward.unparked_penalty=-1", "reward.unparked_penalty"),
         ("fidelity.adaptive_episodes=1", "fidelity.adaptive_episodes"),
         ("env.obs_ticks=50", "env.obs_ticks"),
+        ("env.compile_ticks=0", "env.compile_ticks"),
         ("panel.force_limit=[80,60]", "panel.force_limit"),
     ],
 )

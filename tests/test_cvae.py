@@ -65,14 +65,18 @@ def test_kl_and_xi_law():
     assert scale[2].item() == pytest.approx(1.0, abs=1e-6)
 
 
-def test_stepping_tick_by_tick_equals_the_whole_sequence():
+@pytest.mark.parametrize("incremental", [False, True])
+def test_stepping_tick_by_tick_equals_the_whole_sequence(incremental):
+    """The person a tick at a time (the window convolved whole, or its encoder's columns
+    moved on, the compiled tick's way) pushes what the teacher-forced sequence predicts."""
     m = model()
     seq = trial()
     windows, d2t, _, _ = batch_tensors([seq], 40)
     with torch.no_grad():
         y, _, _ = m(windows, d2t, torch.tensor([[6.0]]))
     whole = m.force(y[0])
-    person = CVAEHuman(m, D=0.4, xi_0=0.0, xi_lambda=0.05, force_limit=1e9)
+    person = CVAEHuman(m, D=0.4, xi_0=0.0, xi_lambda=0.05, force_limit=1e9,
+                       incremental=incremental)  # fmt: skip
     state = person.initial_state(1)
     person.reset(state, torch.tensor([True]), torch.tensor([0]), torch.tensor([6.0]),
                  seq[0:1, 2], torch.Generator(), torch.zeros(1))  # fmt: skip
@@ -86,6 +90,48 @@ def test_stepping_tick_by_tick_equals_the_whole_sequence():
         person(td)
         stepped.append(td["F_h"][0])
     assert torch.allclose(torch.stack(stepped), whole, atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.parametrize("window, channels, kernel", [
+    (40, [8, 16], 5), (40, [8, 16, 16], 3), (33, [6], 5), (41, [4, 4], 4)])  # fmt: skip
+def test_moving_the_encoders_columns_on_equals_convolving_the_window(window, channels, kernel):
+    """``Encoder.advance`` / ``from_columns`` (one new column per layer a tick) give the
+    (mu, log var) of convolving the moved window whole, tick after tick, for any layer
+    count, kernel and window length (odd lengths leave rows no strided output reads)."""
+    torch.manual_seed(0)
+    enc = CVAE(window, channels, kernel, 8, 32).encoder
+    rows = torch.randn(16, window + 50, 4)
+    state = enc.columns(rows[:, :window])
+    for t in range(1, 51):
+        state = enc.advance(state, rows[:, t + window - kernel : t + window])
+        for a, b in zip(enc.from_columns(state), enc(rows[:, t : t + window]), strict=True):
+            torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-5)
+
+
+def test_the_moving_person_restarts_an_episode_as_the_whole_window_person_does():
+    """Episodes reset at other ticks (a batch's way): the incremental person lays out the
+    reset episode's columns and pushes what the whole-window person pushes, the same draws."""
+    m = model()
+    people = [CVAEHuman(m, D=0.4, xi_0=0.2, xi_lambda=0.05, force_limit=1e9,
+                        incremental=on) for on in (False, True)]  # fmt: skip
+    states = [p.initial_state(3) for p in people]
+    g = torch.Generator().manual_seed(3)
+    x, v, F = torch.zeros(3), torch.zeros(3), torch.full((3,), 5.0)
+    for k in range(120):
+        mask = torch.tensor([k == 0, k in (0, 45), k in (0, 80)])
+        eps = torch.randn(8, 3, generator=g)
+        forces = []
+        for person, state in zip(people, states, strict=True):
+            n = int(mask.sum())
+            person.reset(state, mask, torch.zeros(n, dtype=torch.long), torch.full((n,), 6.0),
+                         torch.full((n,), 1.2), g, torch.zeros(n))  # fmt: skip
+            td = TensorDict({"F_h": F, "v": v, "x": x,
+                             "G_H": torch.full((3,), 1.2), "human": state}, [3])  # fmt: skip
+            forces.append(person(td, noise=eps)["F_h"])
+        torch.testing.assert_close(forces[1], forces[0], rtol=1e-4, atol=1e-4)
+        F = forces[0]
+        v = 0.9 * v + 0.001 * F
+        x = x + 0.008 * v
 
 
 def test_checkpoint_shape_mismatch_names_the_key(tmp_path):

@@ -261,14 +261,16 @@ def _recorded(cfg, n: int, decisions: int, seed: int = 0) -> dict[str, torch.Ten
 
 @pytest.fixture(scope="module")
 def compiled_cfg():
-    return comanip.prepare(comanip.compose(["agent=ann", "id=4", "env.compile=true"]))
+    # two ticks a graph: what a longer graph compiles, at a quarter of its compile time
+    return comanip.prepare(comanip.compose(["agent=ann", "id=4", "env.compile=true",
+                                            "env.compile_ticks=2"]))  # fmt: skip
 
 
 def test_compiled_tick_is_one_seeded_graph_that_computes_what_the_eager_tick_does(
         compiled_cfg, monkeypatch):  # fmt: skip
     """No graph breaks (the people's draws handed in, no data-dependent branch); a new env
     of the same size compiles nothing; the same seed gives the same episodes; and the eager
-    tick handed the same up-front draws (``compiled_tick`` swapped for the plain function)
+    tick handed the same up-front draws (``compiled_ticks`` swapped for the plain function)
     follows the compiled one to float rounding."""
     import torch._dynamo as dynamo
 
@@ -281,10 +283,43 @@ def test_compiled_tick_is_one_seeded_graph_that_computes_what_the_eager_tick_doe
     assert not dynamo.utils.counters["graph_break"]
     assert all(torch.equal(compiled[k], again[k]) for k in compiled)
     assert not torch.equal(compiled["F_h"], _recorded(compiled_cfg, 64, 5, seed=1)["F_h"])
-    monkeypatch.setattr(env_module, "compiled_tick", lambda: env_module.measured_tick)
+    monkeypatch.setattr(env_module, "compiled_ticks", lambda: env_module.measured_ticks)
     eager = _recorded(compiled_cfg, 64, 5)
     for k in ("x", "v", "F_h", "G_H", "K_HII"):
         torch.testing.assert_close(compiled[k], eager[k], rtol=1e-4, atol=1e-4)
+
+
+def test_a_compiled_graph_is_the_longest_run_of_ticks_that_divides_a_decision():
+    from comanip.episodes.env import graph_ticks
+
+    assert [graph_ticks(40, k) for k in (1, 7, 8, 40, 64)] == [1, 5, 8, 40, 40]
+    assert graph_ticks(25, 8) == 5 and graph_ticks(13, 8) == 1
+
+
+def test_compiled_cvae_tick_is_one_graph_that_follows_the_eager_tick(tmp_path, monkeypatch):
+    """The learned person compiled: its encoder's moving columns and the LSTM cell trace
+    without a break, and the eager tick handed the same draws (which moves the columns the
+    same way) follows the graph to float rounding over several decisions."""
+    import torch._dynamo as dynamo
+
+    from comanip.artifacts.checkpoints import save_checkpoint
+    from comanip.episodes import env as env_module
+    from comanip.humans.cvae import fit_settings
+    from tests.test_cvae import model
+
+    save_checkpoint(tmp_path / "h.pt", "human", model().state_dict(),
+                    {"config": fit_settings(comanip.compose(["human=cvae"]))})  # fmt: skip
+    cfg = comanip.prepare(comanip.compose([
+        "human=cvae", f"human.checkpoint={tmp_path / 'h.pt'}", "agent=ann", "intent=none",
+        "env.compile=true", "env.compile_ticks=2"]))  # fmt: skip
+    dynamo.utils.counters.clear()
+    compiled = _recorded(cfg, 16, 4)
+    assert not dynamo.utils.counters["graph_break"]
+    monkeypatch.setattr(env_module, "compiled_ticks", lambda: env_module.measured_ticks)
+    eager = _recorded(cfg, 16, 4)
+    for k in ("x", "v", "F_h", "G_H"):
+        torch.testing.assert_close(compiled[k], eager[k], rtol=1e-4, atol=1e-4)
+    assert compiled["F_h"][:, :160].abs().max() > 0
 
 
 @pytest.mark.slow

@@ -11,7 +11,8 @@ says otherwise in its metadata (``comanip.config.NOT_IN_KEY`` / ``USE_ONLY``):
 their section but do change what is built with it downstream (an agent trained against the
 learned person depends on how that person is simulated). ``KEY_UNLESS_DEFAULT`` fields
 (added after artifacts were cached, their default the old behaviour) enter the key only when
-set otherwise. So a new schema field is in every key by default: forgetting to mark it costs
+set otherwise; ``USE_WITH_COMPILE`` fields only when their section's ``compile`` switch is on.
+So a new schema field is in every key by default: forgetting to mark it costs
 a refit, never a stale artifact.
 """
 
@@ -45,12 +46,15 @@ def section_key(cfg: DictConfig, section: str, levels: tuple[str, ...] = FIT) ->
     node = OmegaConf.to_container(cfg[section], resolve=True)
     schema = schema_of(cfg, section)
     return {name: node[name] for name in key_fields(schema, levels)
-            if not _at_added_default(schema, name, node[name])}  # fmt: skip
+            if not _left_out(schema, name, node)}  # fmt: skip
 
 
-def _at_added_default(schema: type, name: str, value: Any) -> bool:
+def _left_out(schema: type, name: str, node: dict) -> bool:
+    """A field at its added default, or one that matters only with a switch that is off."""
     f = schema.__dataclass_fields__[name]
-    return bool(f.metadata.get("unless_default")) and value == f.default
+    if "only_with" in f.metadata and not node[f.metadata["only_with"]]:
+        return True
+    return bool(f.metadata.get("unless_default")) and node[name] == f.default
 
 
 def digest(parts: Any) -> str:

@@ -58,7 +58,7 @@ def measured_tick(env: CoManipEnv, sim: dict, noise: torch.Tensor | None, P: tor
     """One tick of every episode: the chunk's effort ``P`` and jerk ``J`` grow by the active
     episodes' share; returns the tick's observation row (what the sensors say, in
     OBS_CHANNELS' order). A free function of the env, not a method: compiled once
-    (``compiled_tick``), Dynamo guards on what the tick reads, not on which env it is, so a
+    (``compiled_ticks``), Dynamo guards on what the tick reads, not on which env it is, so a
     new env of the same setup and size reuses the graph."""
     active = ~sim["done"]
     env._tick(sim, active, noise)
@@ -69,21 +69,35 @@ def measured_tick(env: CoManipEnv, sim: dict, noise: torch.Tensor | None, P: tor
     return torch.stack((sim["v_sensed"], sim["F_sensed"], sim["G_H"], sim["K_HII"]), -1)
 
 
+def measured_ticks(env: CoManipEnv, sim: dict, noise: torch.Tensor, P: torch.Tensor,
+                   J: torch.Tensor) -> torch.Tensor:  # fmt: skip
+    """``len(noise)`` ticks in a row (``noise`` [ticks, noise_dims, N]: each tick's draws);
+    their observation rows ``[N, ticks, channels]``. What ``compiled_ticks`` compiles: Dynamo
+    unrolls the loop, so Inductor fuses across ticks."""
+    return torch.stack([measured_tick(env, sim, draws, P, J) for draws in noise.unbind(0)], 1)
+
+
 RECOMPILE_LIMIT = 64  # graphs per process: one per setup (person, estimator, recording) and size
 
 
 @functools.cache
-def compiled_tick():
-    """``measured_tick`` under ``torch.compile``, made once per process on first use (importing
-    Dynamo costs a second, which an eager run should not pay). Dynamo's default of 8 graphs a
-    function would silently run later setups eagerly (a process evaluating several people and
-    batch sizes needs more), hence the higher limit."""
+def compiled_ticks():
+    """``measured_ticks`` under ``torch.compile``, made once per process on first use
+    (importing Dynamo costs a second, which an eager run should not pay). Dynamo's default of
+    8 graphs a function would silently run later setups eagerly (a process evaluating several
+    people and batch sizes needs more), hence the higher limit."""
     import torch._dynamo
 
     limit = torch._dynamo.config.recompile_limit
     torch._dynamo.config.recompile_limit = max(limit, RECOMPILE_LIMIT)
-    return torch.compile(measured_tick)
+    return torch.compile(measured_ticks)
 
+
+def graph_ticks(decision_ticks: int, compile_ticks: int) -> int:
+    """Ticks per compiled graph: the largest divisor of a decision's ticks up to
+    ``env.compile_ticks``, so every graph of every decision has the same length (one graph)."""
+    return max(k for k in range(1, min(compile_ticks, decision_ticks) + 1)
+               if decision_ticks % k == 0)  # fmt: skip
 
 
 def plain(td: TensorDictBase) -> dict:
@@ -137,6 +151,7 @@ class CoManipEnv(EnvBase):
         if self.compiled:
             self._prepare_compile(cfg)
         self.decision_ticks = int(cfg.env.decision_ticks)
+        self.graph_ticks = graph_ticks(self.decision_ticks, int(cfg.env.get("compile_ticks", 1)))
         self.obs_ticks = int(cfg.env.obs_ticks)
         self.record = bool(cfg.env.record if record is None else record)
         self.max_ticks = self.task.limit_ticks
@@ -151,7 +166,7 @@ class CoManipEnv(EnvBase):
         self._set_seed(self.seed)
         self._make_specs()
         self._allocate()
-        self._laid_out = False  # has a tick run (see _decide)
+        self._laid_out = False  # has a decision run (see _decide)
 
     def _prepare_compile(self, cfg: DictConfig) -> None:
         """A compiled tick hands the person its draws; Inductor's kernels go to the cache dir
@@ -322,17 +337,14 @@ class CoManipEnv(EnvBase):
         counted = (~sim["done"]).float()  # a finished episode's chunks cost nothing
         P = torch.zeros(self.n)
         J = torch.zeros(self.n)
-        for j in range(self.decision_ticks):
-            # a compiled tick gets the person's draws from here: Dynamo cannot trace a draw
-            # from the env's generator (a fresh tensor each tick: a slice's offset would guard)
-            noise = None
-            if self.compiled:
-                noise = torch.randn(self.noise_dims, self.n, generator=self.rng)
-            # an env's first tick runs eagerly: it leaves the state laid out as every later
-            # tick finds it (inference tensors, the robot state's strided columns), so one
-            # graph serves them all instead of one more for each env's first tick
-            tick = compiled_tick() if self.compiled and self._laid_out else measured_tick
-            self.chunk[:, j] = tick(self, sim, noise, P, J)
+        if self.compiled and self._laid_out:
+            self._compiled_decision(sim, P, J)
+        else:
+            # an env's first decision runs eagerly even when compiled: it leaves the state
+            # laid out as every later tick finds it (inference tensors, the robot state's
+            # strided columns), so one graph serves them all instead of one more per env
+            for j in range(self.decision_ticks):
+                self.chunk[:, j] = measured_tick(self, sim, self._draws(), P, J)
             self._laid_out = True
         sim["effort"] += P
         sim["jerk"] += J
@@ -348,6 +360,22 @@ class CoManipEnv(EnvBase):
         cost = cost + self.reward.unparked_penalty * timed_out.float()
         store(self.sim, sim)
         return self._output(-cost, mask_done=sim["done"], P=P, J=J)
+
+    def _draws(self, ticks: int | None = None) -> torch.Tensor | None:
+        """A compiled tick's person draws from here, ``[noise_dims, N]`` a tick (``[ticks, ...]``
+        for several): Dynamo cannot trace a draw from the env's generator. None: eager, the
+        person draws its own."""
+        if not self.compiled:
+            return None
+        shape = (self.noise_dims, self.n) if ticks is None else (ticks, self.noise_dims, self.n)
+        return torch.randn(shape, generator=self.rng)
+
+    def _compiled_decision(self, sim: dict, P: torch.Tensor, J: torch.Tensor) -> None:
+        """The decision's ticks through the compiled graph, ``graph_ticks`` at a time."""
+        k = self.graph_ticks
+        run = compiled_ticks()
+        for j in range(0, self.decision_ticks, k):
+            self.chunk[:, j : j + k] = run(self, sim, self._draws(k), P, J)
 
     def _tick(self, sim: dict, active: torch.Tensor, noise: torch.Tensor | None = None) -> None:
         """One tick of every episode on the plain view of the env's state (see ``plain``);

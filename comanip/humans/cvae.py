@@ -74,9 +74,73 @@ class Encoder(nn.Module):
         lead = window.shape[:-2]
         # [B, 4, window], contiguous: the convolution runs ~30 % faster on it (same values)
         x = window.reshape(-1, *window.shape[-2:]).transpose(1, 2).contiguous()
-        h = self.conv(x).flatten(1)
+        return self._head(self.conv(x).flatten(1), lead)
+
+    def _head(self, h: torch.Tensor, lead: torch.Size) -> tuple[torch.Tensor, torch.Tensor]:
         mu, logvar = self.head(h).chunk(2, dim=-1)
         return mu.reshape(*lead, -1), logvar.clamp(-10, 5).reshape(*lead, -1)
+
+    # A window that moves on by one tick a call (the simulated person) need not be convolved
+    # whole each tick: each layer's convolution at stride 1 (dilated by the strides below it)
+    # holds every column the strided one will ever read, shifted by one a tick; the strided
+    # output is every 2^(j+1)-th of them. So a tick computes one new column per layer. A layer
+    # below the last keeps only the columns the next one still reads; the last keeps its
+    # columns in groups by age modulo its output stride, so that a tick renames the groups
+    # and copies one of them instead of moving every column along.
+    def _layers(self) -> list[tuple[nn.Conv1d, float, int]]:
+        """(convolution, leaky slope, dilation at stride 1) per layer."""
+        convs = [m for m in self.conv if isinstance(m, nn.Conv1d)]
+        slopes = [m.negative_slope for m in self.conv if isinstance(m, nn.LeakyReLU)]
+        return [(c, a, 2**j) for j, (c, a) in enumerate(zip(convs, slopes, strict=True))]
+
+    def columns(self, window: torch.Tensor) -> list[torch.Tensor]:
+        """Normalized ``[B, window, 4]`` -> the moving state (``advance``): each lower layer's
+        kept stride-1 columns ``[B, n, c]`` (oldest first), then the last layer's groups."""
+        x, out = window.transpose(1, 2), []
+        layers = self._layers()
+        for conv, slope, d in layers:
+            x = nn.functional.leaky_relu(
+                nn.functional.conv1d(x, conv.weight, conv.bias, dilation=d), slope)
+            out.append(x[..., -((conv.kernel_size[0] - 1) * 2 * d + 1) :].transpose(1, 2))
+        last = x.transpose(1, 2)  # [B, L, c], oldest first
+        stride, length = 2 * layers[-1][2], last.shape[1]
+        ages = length - 1 - torch.arange(length)
+        groups = [last[:, ages % stride == g].contiguous() for g in range(stride)]
+        return out[:-1] + groups
+
+    def advance(self, state: list[torch.Tensor], newest: torch.Tensor) -> list[torch.Tensor]:
+        """The state (``columns``) after the window moved on by one tick; ``newest``: the
+        window's last ``kernel`` rows (normalized, ``[B, kernel, 4]``)."""
+        layers = self._layers()
+        x, out = newest, []
+        for (conv, slope, d), old in zip(layers[:-1], state, strict=False):
+            new = torch.cat((old[:, 1:], self._column(conv, slope, x)[:, None]), 1)
+            out.append(new)
+            x = new[:, :: 2 * d]  # what the next layer reads
+        conv, slope, d = layers[-1]
+        groups = state[len(layers) - 1 :]
+        col = self._column(conv, slope, x)
+        # ages + 1: group g becomes g + 1; the new column joins the oldest group's as age 0;
+        # the column reaching age L leaves the group it is in
+        aged = [torch.cat((groups[-1], col[:, None]), 1), *groups[:-1]]
+        length = sum(g.shape[1] for g in groups)
+        drop = length % len(groups)
+        aged[drop] = aged[drop][:, 1:].contiguous()
+        return out + aged
+
+    @staticmethod
+    def _column(conv: nn.Conv1d, slope: float, x: torch.Tensor) -> torch.Tensor:
+        """One stride-1 output column of ``conv`` from the ``kernel`` inputs ``x`` [B, k, c]."""
+        return nn.functional.leaky_relu(
+            torch.einsum("bkc,ock->bo", x, conv.weight) + conv.bias, slope)
+
+    def from_columns(self, state: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """(mu, log var) of the window whose moving state this is (= ``forward`` of it)."""
+        groups = state[len(self._layers()) - 1 :]
+        length = sum(g.shape[1] for g in groups)
+        read = groups[(length - 1) % len(groups)]  # the columns at positions 0, S, 2S, ...
+        used = self.head.in_features // read.shape[-1]
+        return self._head(read[:, :used].transpose(1, 2).flatten(1), read.shape[:1])
 
 
 class Decoder(nn.Module):
@@ -113,11 +177,26 @@ class Decoder(nn.Module):
         equal to float rounding."""
         h, c = state
         w_ih, b_ih, w_hh, b_hh = self._cell_weights
-        gates = x[:, 0] @ w_ih.T + b_ih + h[0] @ w_hh.T + b_hh
+        # one product of [x, h, 1] with [W_ih, W_hh, b]: two products, or a bias added, would
+        # copy the [B, 4H] gates once more each (Inductor's addmm writes into a copy of its
+        # addend, the slowest op of a compiled C-VAE tick when it was there)
+        w = torch.cat((w_ih, w_hh, (b_ih + b_hh)[:, None]), 1)
+        gates = torch.cat((x[:, 0], h[0], torch.ones_like(h[0][:, :1])), -1) @ w.T
         i, f, g, o = gates.chunk(4, -1)
-        c1 = torch.sigmoid(f) * c[0] + torch.sigmoid(i) * torch.tanh(g)
-        h1 = torch.sigmoid(o) * torch.tanh(c1)
+        c1 = _sigmoid(f) * c[0] + _sigmoid(i) * _tanh(g)
+        h1 = _sigmoid(o) * _tanh(c1)
         return h1[:, None], (h1[None], c1[None])
+
+
+# The LSTM cell's activations through exp: Inductor's CPU kernels for sigmoid and tanh run
+# ~5x slower than its exp (measured on this project's machine), and these are the same
+# functions to float rounding (they saturate to the right limits: exp overflows to inf).
+def _sigmoid(x: torch.Tensor) -> torch.Tensor:
+    return 1.0 / (1.0 + torch.exp(-x))
+
+
+def _tanh(x: torch.Tensor) -> torch.Tensor:
+    return 1.0 - 2.0 / (torch.exp(2.0 * x) + 1.0)
 
 
 class CVAE(nn.Module):
@@ -192,10 +271,16 @@ def step(model: CVAE, window, h, c, latest, d2t, fitts_id, noise_scale, eps, per
     into ``window``, encode, draw z, advance the LSTM; returns (force N, window, h, c)."""
     window = torch.cat((window[:, 1:], latest[:, None]), 1)
     mu, _ = model.encoder(model.normalize(window))
+    F, h, c = decode(model, mu, h, c, latest, d2t, fitts_id, noise_scale, eps, person)
+    return F, window, h, c
+
+
+def decode(model: CVAE, mu, h, c, latest, d2t, fitts_id, noise_scale, eps, person=None):
+    """The tick's latent (``mu`` of the window, drawn around with ``eps``) -> (force N, h, c)."""
     z = mu if eps is None else mu + noise_scale[:, None] * eps
     cond = model.condition(d2t, fitts_id, latest[:, 2], person)
     y, (h, c) = model.decoder(z[:, None], cond[:, None], (h, c))
-    return model.force(y[:, 0]), window, h, c
+    return model.force(y[:, 0]), h, c
 
 
 def kl_divergence(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
@@ -249,8 +334,14 @@ class CVAEHuman(TensorDictModuleBase):
     out_keys = ["F_h", "human"]
 
     def __init__(self, model: CVAE, D: float, xi_0: float, xi_lambda: float, force_limit: float,
-                 people: torch.Tensor | None = None):  # fmt: skip
+                 people: torch.Tensor | None = None, incremental: bool = False):  # fmt: skip
         super().__init__()
+        # incremental: the encoder's columns kept and moved on a tick (``Encoder.advance``),
+        # not the window convolved whole: equal to float rounding, ~10x less work a tick; the
+        # compiled tick's choice (the eager tick keeps the exact arithmetic of its hashes)
+        self.incremental = incremental
+        self.kernel = model.encoder._layers()[0][0].kernel_size[0]
+        self.moving = len(model.encoder.columns(torch.zeros(1, model.window, len(CHANNELS))))
         self.model = model.eval()
         self.D = D
         self.xi_0, self.xi_lambda = xi_0, xi_lambda
@@ -263,8 +354,9 @@ class CVAEHuman(TensorDictModuleBase):
         self.noise_dims = model.decoder.latent  # the latent draw of a tick
 
     def initial_state(self, batch: int) -> TensorDict:
+        kept = self.kernel if self.incremental else self.model.window
         state = {
-            "window": torch.zeros(batch, self.model.window, len(CHANNELS)),
+            "window": torch.zeros(batch, kept, len(CHANNELS)),
             "h": torch.zeros(batch, self.hidden),
             "c": torch.zeros(batch, self.hidden),
             "G_prev": torch.ones(batch),  # the gain of the last tick (the window's latest)
@@ -272,6 +364,10 @@ class CVAEHuman(TensorDictModuleBase):
         }
         if self.people is not None:
             state["person"] = self.people[torch.zeros(batch, dtype=torch.long)]
+        if self.incremental:
+            rest = torch.zeros(1, self.model.window, len(CHANNELS))
+            for j, col in enumerate(self.model.encoder.columns(rest)):
+                state[f"columns{j}"] = torch.zeros(batch, *col.shape[1:])
         return TensorDict(state, batch_size=[batch])
 
     def reset(self, state, mask, subject, fitts_id, G_H0, gen, x0) -> None:
@@ -280,13 +376,16 @@ class CVAEHuman(TensorDictModuleBase):
         rest = torch.zeros(int(mask.sum()), self.model.window, len(CHANNELS))
         rest[..., 2] = G_H0[:, None]  # the cart at rest where it starts, this trial's gain
         rest[..., 3] = (self.D - x0)[:, None]
-        state["window"][mask] = rest
+        state["window"][mask] = rest[:, -state["window"].shape[1] :]
         state["h"][mask] = 0.0
         state["c"][mask] = 0.0
         state["G_prev"][mask] = G_H0
         state["id"][mask] = fitts_id.float()
         if self.people is not None:
             state["person"][mask] = self.people[subject]
+        if self.incremental:
+            for j, col in enumerate(self.model.encoder.columns(self.model.normalize(rest))):
+                state[f"columns{j}"][mask] = col
 
     @torch.no_grad()
     def forward(self, td: TensorDictBase, gen: torch.Generator | None = None,
@@ -301,13 +400,26 @@ class CVAEHuman(TensorDictModuleBase):
             eps = torch.randn(len(d2t), self.model.decoder.latent, generator=gen)
         else:
             eps = noise.T
-        F, s["window"], h, c = step(
-            self.model, s["window"], s["h"][None], s["c"][None], latest, d2t, s["id"],
-            xi(d2t, self.xi_0, self.xi_lambda), eps, s.get("person"),
-        )  # fmt: skip
+        args = (s["h"][None], s["c"][None], latest, d2t, s["id"],
+                xi(d2t, self.xi_0, self.xi_lambda), eps, s.get("person"))  # fmt: skip
+        if self.incremental:
+            F, h, c = decode(self.model, self._encode(s, latest), *args)
+        else:
+            F, s["window"], h, c = step(self.model, s["window"], *args)
         s["h"], s["c"] = h[0], c[0]
         td["F_h"] = F.clamp(-self.force_limit, self.force_limit)
         return td
+
+    def _encode(self, s: TensorDictBase, latest: torch.Tensor) -> torch.Tensor:
+        """The incremental encoder: push ``latest`` into the window (its last ``kernel`` rows
+        are all it keeps), advance the columns, return mu."""
+        enc = self.model.encoder
+        s["window"] = torch.cat((s["window"][:, 1:], latest[:, None]), 1)
+        names = [f"columns{j}" for j in range(self.moving)]
+        columns = enc.advance([s[n] for n in names], self.model.normalize(s["window"]))
+        for n, col in zip(names, columns, strict=True):
+            s[n] = col
+        return enc.from_columns(columns)[0]
 
 
 # --------------------------------------------------------------------------- checkpoints
@@ -480,4 +592,4 @@ class CVAEHumanConfig:
         """The learned person; ``human.checkpoint`` must be a path (resolved at the top)."""
         model, _ = load_cvae(resolved(self.checkpoint, "human.checkpoint"), cfg)
         return CVAEHuman(model, float(cfg.task.D), self.xi_0, self.xi_lambda, self.force_limit,
-                         whom(model, cfg.human))  # fmt: skip
+                         whom(model, cfg.human), incremental=bool(cfg.env.compile))  # fmt: skip
