@@ -269,10 +269,15 @@ class CVAE(nn.Module):
 def step(model: CVAE, window, h, c, latest, d2t, fitts_id, noise_scale, eps, person=None):
     """One tick of the person, functionally (usable with gradients): push ``latest`` [B, 4]
     into ``window``, encode, draw z, advance the LSTM; returns (force N, window, h, c)."""
-    window = torch.cat((window[:, 1:], latest[:, None]), 1)
+    window = push(window, latest)
     mu, _ = model.encoder(model.normalize(window))
     F, h, c = decode(model, mu, h, c, latest, d2t, fitts_id, noise_scale, eps, person)
     return F, window, h, c
+
+
+def push(window: torch.Tensor, latest: torch.Tensor) -> torch.Tensor:
+    """``window`` [B, T, 4] moved on by one tick: ``latest`` [B, 4] is its newest row."""
+    return torch.cat((window[:, 1:], latest[:, None]), 1)
 
 
 def decode(model: CVAE, mu, h, c, latest, d2t, fitts_id, noise_scale, eps, person=None):
@@ -341,7 +346,8 @@ class CVAEHuman(TensorDictModuleBase):
         # compiled tick's choice (the eager tick keeps the exact arithmetic of its hashes)
         self.incremental = incremental
         self.kernel = model.encoder._layers()[0][0].kernel_size[0]
-        self.moving = len(model.encoder.columns(torch.zeros(1, model.window, len(CHANNELS))))
+        rest = torch.zeros(1, model.window, len(CHANNELS))
+        self.moving_shapes = [col.shape[1:] for col in model.encoder.columns(rest)]
         self.model = model.eval()
         self.D = D
         self.xi_0, self.xi_lambda = xi_0, xi_lambda
@@ -365,9 +371,8 @@ class CVAEHuman(TensorDictModuleBase):
         if self.people is not None:
             state["person"] = self.people[torch.zeros(batch, dtype=torch.long)]
         if self.incremental:
-            rest = torch.zeros(1, self.model.window, len(CHANNELS))
-            for j, col in enumerate(self.model.encoder.columns(rest)):
-                state[f"columns{j}"] = torch.zeros(batch, *col.shape[1:])
+            for j, shape in enumerate(self.moving_shapes):
+                state[f"columns{j}"] = torch.zeros(batch, *shape)
         return TensorDict(state, batch_size=[batch])
 
     def reset(self, state, mask, subject, fitts_id, G_H0, gen, x0) -> None:
@@ -414,8 +419,8 @@ class CVAEHuman(TensorDictModuleBase):
         """The incremental encoder: push ``latest`` into the window (its last ``kernel`` rows
         are all it keeps), advance the columns, return mu."""
         enc = self.model.encoder
-        s["window"] = torch.cat((s["window"][:, 1:], latest[:, None]), 1)
-        names = [f"columns{j}" for j in range(self.moving)]
+        s["window"] = push(s["window"], latest)
+        names = [f"columns{j}" for j in range(len(self.moving_shapes))]
         columns = enc.advance([s[n] for n in names], self.model.normalize(s["window"]))
         for n, col in zip(names, columns, strict=True):
             s[n] = col
