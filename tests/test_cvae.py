@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
@@ -13,6 +14,7 @@ from comanip.artifacts.checkpoints import CheckpointError, save_checkpoint
 from comanip.humans.cvae import (
     CVAE,
     CVAEHuman,
+    build,
     decoder_module,
     encoder_module,
     fit_settings,
@@ -20,12 +22,16 @@ from comanip.humans.cvae import (
     load_cvae,
     xi,
 )
+from comanip.sim.task import zone_width
 from comanip.stages.fit_human import batch_tensors
 
 
-def model(seed: int = 0) -> CVAE:
+def model(seed: int = 0, zone: bool = True) -> CVAE:
     torch.manual_seed(seed)
-    m = CVAE(40, [8, 16], 5, 8, 32, condition_on_id=True, condition_on_gain=True)
+    m = CVAE(40, [8, 16], 5, 8, 32, condition_on_id=True, condition_on_gain=True,
+             condition_on_zone=zone)  # fmt: skip
+    if zone:
+        m.task_D.fill_(0.4)
     m.mean.copy_(torch.tensor([10.0, 0.1, 1.0, 0.2]))
     m.std.copy_(torch.tensor([15.0, 0.1, 0.8, 0.15]))
     return m.eval()
@@ -48,7 +54,7 @@ def test_module_family_shapes():
     encoder_module(m)(td)
     assert td["mu"].shape == (5, 7, 8) and td["logvar"].shape == (5, 7, 8)
     td["z"] = td["mu"]
-    td["condition"] = torch.randn(5, 7, 3)  # d2t, ID, gain
+    td["condition"] = torch.randn(5, 7, 4)  # d2t, ID, gain, d2t in half zone widths
     decoder_module(m)(td)
     assert td["F_h_next"].shape == (5, 7)
 
@@ -65,11 +71,13 @@ def test_kl_and_xi_law():
     assert scale[2].item() == pytest.approx(1.0, abs=1e-6)
 
 
+@pytest.mark.parametrize("zone", [False, True])
 @pytest.mark.parametrize("incremental", [False, True])
-def test_stepping_tick_by_tick_equals_the_whole_sequence(incremental):
+def test_stepping_tick_by_tick_equals_the_whole_sequence(incremental, zone):
     """The person a tick at a time (the window convolved whole, or its encoder's columns
-    moved on, the compiled tick's way) pushes what the teacher-forced sequence predicts."""
-    m = model()
+    moved on, the compiled tick's way) pushes what the teacher-forced sequence predicts
+    (also with the zone among the decoder's conditions)."""
+    m = model(zone=zone)
     seq = trial()
     windows, d2t, _, _ = batch_tensors([seq], 40)
     with torch.no_grad():
@@ -134,6 +142,30 @@ def test_the_moving_person_restarts_an_episode_as_the_whole_window_person_does()
         x = x + 0.008 * v
 
 
+def test_the_zone_condition_puts_the_zones_edge_at_one_place_for_every_id():
+    m = model(zone=True)
+    for fid in (4.0, 6.0):
+        half = zone_width(0.4, fid) / 2
+        d2t = torch.tensor([-half, 0.0, half, 0.4])
+        u = m.zone(d2t, torch.tensor(fid))
+        edge = float(torch.asinh(torch.tensor(1.0)))
+        assert u[0] == pytest.approx(-edge, rel=1e-5) and u[2] == pytest.approx(edge, rel=1e-5)
+        assert u[1] == 0.0 and u[3] > u[2]  # far away: larger, log-compressed
+    assert model(zone=False).decoder.lstm.input_size + 1 == m.decoder.lstm.input_size
+
+
+def test_a_zone_conditioned_person_keeps_its_task_distance_through_a_checkpoint(tmp_path):
+    cfg = comanip.compose(["human=cvae"])
+    m = build(fit_settings(cfg))
+    m.task_D.fill_(0.37)
+    save_checkpoint(tmp_path / "h.pt", "human", m.state_dict(), {"config": fit_settings(cfg)})
+    loaded, _ = load_cvae(tmp_path / "h.pt", cfg)
+    assert float(loaded.task_D) == pytest.approx(0.37)
+    with pytest.raises(CheckpointError, match="condition_on_zone"):  # the thesis' conditions
+        load_cvae(tmp_path / "h.pt",
+                  comanip.compose(["human=cvae", "human.condition_on_zone=false"]))
+
+
 def test_checkpoint_shape_mismatch_names_the_key(tmp_path):
     cfg = comanip.compose(["human=cvae"])
     m = model()
@@ -172,8 +204,8 @@ def test_fit_human_command_on_a_small_store(tmp_path):
     cfg = comanip.compose([
         "human=cvae", f"paths.cache={tmp_path / 'cache'}", "source.sessions=1",
         "human.epochs=2", "human.rollout_epochs=1", "human.rollout_batch=36",
-        "fidelity.episodes=4", "fidelity.adaptive_episodes=2", "fidelity.recovery_episodes=2",
-        "intent.epochs=2",
+        "human.recovery_trials=1", "fidelity.episodes=4", "fidelity.adaptive_episodes=2",
+        "fidelity.recovery_episodes=2", "intent.epochs=2",
     ])  # fmt: skip
     report = fit_human(cfg, tmp_path)
     metrics = json.loads((tmp_path / "human_metrics.json").read_text())
@@ -224,7 +256,6 @@ def default_fidelity(tmp_path_factory):
 def test_default_person_is_faithful_diverse_and_parks(panel, default_fidelity):
     """Against the training panel and a held-out one: the issue's floors, on 60 simulated
     episodes a cell, and the ANN controller's closed loop with the learned person."""
-    import numpy as np
 
     from comanip.episodes.rollout import measure, run_episodes
 
@@ -265,7 +296,6 @@ def small_store(tmp_path_factory):
 
 
 def test_adaptive_gain_trials_record_the_panel_under_the_estimators_gains(small_store, tmp_path):
-    import numpy as np
 
     from comanip.intent.estimator import IntentNet
     from comanip.intent.estimator import fit_settings as intent_settings
@@ -302,17 +332,50 @@ def test_adaptive_gain_trials_record_the_panel_under_the_estimators_gains(small_
                                                                          strict=True))
 
 
-def test_adaptive_gain_trials_are_refused_for_recorded_people(tmp_path, small_store):
+@pytest.mark.parametrize("option", ["adaptive_trials", "recovery_trials"])
+def test_simulated_trials_are_refused_for_recorded_people(tmp_path, small_store, option):
     from comanip.artifacts.store import TrialStore, write_store
     from comanip.config import ConfigError
-    from comanip.stages.fit_human import adaptive_gain_trials
+    from comanip.stages import fit_human
 
     cfg, store = small_store
     recorded = write_store(tmp_path / "rec", store.trials[:4], [store.trial(i) for i in range(4)],
                            source="csv:/data/people", D=float(store.manifest["D"]),
                            config_hash="import")  # fmt: skip
-    with pytest.raises(ConfigError, match="human.adaptive_trials.*recorded trials"):
-        adaptive_gain_trials(cfg, TrialStore.load(recorded), progress=False)
+    make = {"adaptive_trials": fit_human.adaptive_gain_trials,
+            "recovery_trials": fit_human.recovery_trials}[option]  # fmt: skip
+    with pytest.raises(ConfigError, match=f"human.{option}.*recorded trials"):
+        make(cfg, TrialStore.load(recorded), progress=False)
+
+
+def test_recovery_trials_start_at_rest_outside_the_zone_and_park(small_store):
+    """Each subject and ID from rest short of the zone or past it, under one fixed gain a
+    trial; the panel's people correct into the zone; the same draws on a second call."""
+    from comanip.config import CONDITIONS
+    from comanip.sim.task import zone_width
+    from comanip.stages.fit_human import RECOVERY_OFFSETS, recovery_trials
+
+    cfg, store = small_store
+    cfg = comanip.compose(["human=cvae", f"paths.cache={cfg.paths.cache}", "source.sessions=1",
+                           "human.recovery_trials=3"])  # fmt: skip
+    trials = recovery_trials(cfg, store, progress=False)
+    assert sorted((t["subject"], t["id"]) for t in trials) == sorted(
+        (s, i) for s in range(6) for i in (4, 6) for _ in range(3))
+    gains = {float(cfg.plant[f"G_{c}"]) for c in CONDITIONS}
+    D, sides = float(cfg.task.D), set()
+    for t in trials:
+        x, half = t["channels"], zone_width(D, t["id"]) / 2
+        start = abs(float(x[0, 3])) / half  # in half zone widths from the target
+        assert RECOVERY_OFFSETS[0] - 1e-4 <= start <= RECOVERY_OFFSETS[1] + 1e-4
+        assert float(x[0, 1]) == 0.0  # at rest
+        assert float(x[:, 2].min()) == float(x[:, 2].max())
+        assert min(abs(float(x[0, 2]) - g) for g in gains) < 1e-6
+        assert abs(float(x[-1, 3])) <= half  # ended parked in the zone
+        sides.add(float(x[0, 3]) > 0)
+    assert sides == {True, False}  # short of the zone and past it
+    again = recovery_trials(cfg, store, progress=False)
+    assert all(torch.equal(a["channels"], b["channels"]) for a, b in zip(trials, again,
+                                                                         strict=True))
 
 
 def test_rollout_replays_the_recorded_gain_tick_by_tick():
@@ -332,6 +395,41 @@ def test_rollout_replays_the_recorded_gain_tick_by_tick():
     assert losses[0] == losses[1] and losses[2] != losses[0]
 
 
+@pytest.mark.slow
+def test_the_fit_trains_and_validates_on_the_recovery_trials_too(small_store):
+    from comanip.stages.fit_human import fit_model
+
+    cfg, store = small_store
+    cfg = comanip.compose(["human=cvae", f"paths.cache={cfg.paths.cache}", "source.sessions=1",
+                           "human.recovery_trials=1", "human.epochs=1", "human.rollout_epochs=1",
+                           "human.rollout_batch=64"])  # fmt: skip
+    _, metrics = fit_model(cfg, store, progress=False)
+    assert metrics["recovery_trials"] == 6 * 2 and metrics["adaptive_trials"] == 0
+    assert metrics["train_trials"] + metrics["validation_trials"] == len(store.trials) + 12
+    assert np.isfinite(metrics["rollout_history"][0]["rollout_loss"])
+
+
+def test_rollout_starts_the_cart_where_the_trial_started():
+    """A person that pushes nothing leaves the cart where it starts: a trial resting short of
+    the target costs nothing only if the rollout starts the plant there (not at x = 0)."""
+    from comanip.sim.plant import make_plant
+    from comanip.stages.fit_human import rollout_loss
+
+    m, plant = model(), make_plant(comanip.compose([]))
+    with torch.no_grad():
+        m.decoder.out.weight.zero_()
+        m.decoder.out.bias.zero_()
+        m.mean[0] = 0.0  # the decoder's zero is 0 N
+    resting = torch.zeros(150, 4)
+    resting[:, 2], resting[:, 3] = 1.0, 0.013  # at rest 13 mm short of the target
+    drifting = resting.clone()
+    drifting[75:, 3] = 0.015  # the record moves on: a cart that stays is 2 mm off
+    with torch.no_grad():
+        losses = [float(rollout_loss(m, plant, [s], [6.0], 40, 10, 0.3, 1.0, D=0.4))
+                  for s in (resting, drifting)]  # fmt: skip
+    assert losses[0] == 0.0 and losses[1] > 0.0
+
+
 def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkpoint):
     """Without adaptive trials the key is what it was; with them, it holds their number and the
     estimator that drove the gains (its content: another estimator, another person)."""
@@ -339,7 +437,7 @@ def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkp
     from comanip.artifacts.keys import digest
     from comanip.humans.cvae import cache_path
 
-    base = comanip.compose(["human=cvae", f"paths.cache={tmp_path}"])
+    base = comanip.compose(["human=cvae", f"paths.cache={tmp_path}", "human.recovery_trials=0"])
     old = digest({"data": "d", "fit": fit_settings(base)})
     assert cache_path(base, "d").name == f"cvae-{old}.pt"
     state, manifest = load_checkpoint(intent_checkpoint, "intent")
@@ -350,13 +448,19 @@ def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkp
     copy.write_bytes(Path(intent_checkpoint).read_bytes())
 
     def key(*extra):
-        return cache_path(comanip.compose(["human=cvae", f"paths.cache={tmp_path}", *extra]), "d")
+        return cache_path(comanip.compose(["human=cvae", f"paths.cache={tmp_path}",
+                                           "human.recovery_trials=0", *extra]), "d")  # fmt: skip
 
     with_ = key("human.adaptive_trials=10", f"intent.checkpoint={intent_checkpoint}")
     assert with_ != cache_path(base, "d")
     assert with_ != key("human.adaptive_trials=20", f"intent.checkpoint={intent_checkpoint}")
     assert with_ != key("human.adaptive_trials=10", f"intent.checkpoint={other}")
     assert with_ == key("human.adaptive_trials=10", f"intent.checkpoint={copy}")  # where: no
+    # recovery trials: their number, not the estimator (fixed gains)
+    recover = key("human.recovery_trials=4")
+    assert recover != cache_path(base, "d") and recover != key("human.recovery_trials=8")
+    assert recover == key("human.recovery_trials=4", f"intent.checkpoint={other}")
+    assert key("human.condition_on_zone=false") != cache_path(base, "d")  # another model
 
 
 def test_decoder_cell_is_the_lstm_step_written_out():

@@ -86,9 +86,10 @@ def default_person_report():
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    "measured: under ANN-only at ID 4 the learned person's completion time is 47-55 % above "
-    "the panel's people's; under random multipliers at ID 6 F_ave is 22-26 % low and success "
-    "5 points low (docs/results.md, 'The learned person under adaptive gains')"))
+    "measured: at ID 4 the learned person's completion time is 48-49 % above the panel's "
+    "people's under ANN-only and 24-25 % under random multipliers; under random multipliers at "
+    "ID 6 (training panel) F_ave is 23 % low (docs/results.md, 'The learned person under "
+    "adaptive gains')"))
 def test_default_person_within_its_floors_under_adaptive_gains(default_person_report):
     bad = [(r["panel"], r["id"], r["controller"], k) for r in default_person_report["cells"]
            for k in (*fidelity.FLOORS, "success") if not r[k]["within"]]  # fmt: skip

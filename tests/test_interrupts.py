@@ -21,10 +21,24 @@ TRAIN = ["agent=ddqn", "human=parametric", "id=4", "agent.envs=4", "agent.batch_
          "reward.scalers=none", "intent=none", "logger=csv"]  # fmt: skip
 
 
-def _start(run: Path, *extra: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "comanip.train", *TRAIN, *extra,
+@pytest.fixture
+def started():
+    """The commands a test starts, killed when it ends however it ends (a failed wait must not
+    leave a 100000-episode training running beside the rest of the suite)."""
+    procs: list[subprocess.Popen] = []
+    yield procs
+    for proc in procs:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+
+
+def _start(started: list, run: Path, *extra: str) -> subprocess.Popen:
+    proc = subprocess.Popen([sys.executable, "-m", "comanip.train", *TRAIN, *extra,
                              f"hydra.run.dir={run}"], text=True, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE)  # fmt: skip
+    started.append(proc)
+    return proc
 
 
 def _wait_for_training(run: Path, proc: subprocess.Popen, timeout: float = 180) -> None:
@@ -36,10 +50,10 @@ def _wait_for_training(run: Path, proc: subprocess.Popen, timeout: float = 180) 
     time.sleep(0.5)
 
 
-def test_training_interrupted_saves_its_state_in_one_line(tmp_path):
+def test_training_interrupted_saves_its_state_in_one_line(tmp_path, started):
     """Ctrl-C (130) and SIGTERM (143), two runs side by side; each resumes from its state."""
     signals = {"int": (signal.SIGINT, 130), "term": (signal.SIGTERM, 143)}
-    procs = {name: _start(tmp_path / name) for name in signals}
+    procs = {name: _start(started, tmp_path / name) for name in signals}
     resumes = {}
     for name, (sig, code) in signals.items():
         run, proc = tmp_path / name, procs[name]
@@ -66,12 +80,13 @@ def test_training_interrupted_saves_its_state_in_one_line(tmp_path):
 
 @pytest.mark.parametrize(("sig", "code", "line"), [(signal.SIGINT, 130, "comanip: interrupted"),
                                                    (signal.SIGTERM, 143, "comanip: terminated")])
-def test_any_command_interrupted_is_one_line(tmp_path, sig, code, line):
+def test_any_command_interrupted_is_one_line(tmp_path, started, sig, code, line):
     run = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "comanip.evaluate", "agent=fixed_nom",
                              "human=parametric", "reward.scalers=none", "eval.episodes=50000",
                              f"hydra.run.dir={run}"], text=True, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE)  # fmt: skip
+    started.append(proc)
     deadline = time.time() + 120
     while not run.exists():  # Hydra has composed the config and made the run dir
         assert proc.poll() is None and time.time() < deadline, proc.communicate()[1][-3000:]

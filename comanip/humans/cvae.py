@@ -51,6 +51,7 @@ SHAPE_KEYS = (
     "hidden",
     "condition_on_id",
     "condition_on_gain",
+    "condition_on_zone",
     "subject_dim",
 )
 
@@ -149,7 +150,8 @@ class Decoder(nn.Module):
     The condition is d2t (the thesis) and, with ``condition_on_id``, the task's ID, so one
     model serves both zone widths (the thesis does not say how it told them apart); with
     ``condition_on_gain``, the gain the person last felt, so the force level can follow it
-    (through the encoder's window alone the person under-pushes at low gains, see README).
+    (through the encoder's window alone the person under-pushes at low gains, see README);
+    with ``condition_on_zone``, d2t in half zone widths (``CVAE.zone``).
     """
 
     def __init__(self, latent: int, hidden: int, n_condition: int = 1):
@@ -205,13 +207,17 @@ class CVAE(nn.Module):
     def __init__(self, window: int, channels: list[int], kernel: int, latent: int, hidden: int,
                  condition_on_id: bool = True, condition_on_gain: bool = False,
                  n_subjects: int = 0, subject_dim: int = 0,
-                 subject_init: float = 0.1):  # fmt: skip
+                 subject_init: float = 0.1, condition_on_zone: bool = False):  # fmt: skip
         super().__init__()
         self.window = window
         self.condition_on_id = condition_on_id
         self.condition_on_gain = condition_on_gain
+        self.condition_on_zone = condition_on_zone
         self.encoder = Encoder(window, channels, kernel, latent)
-        n_condition = 1 + int(condition_on_id) + int(condition_on_gain) + subject_dim
+        n_condition = (1 + int(condition_on_id) + int(condition_on_gain) + int(condition_on_zone)
+                       + subject_dim)  # fmt: skip
+        if condition_on_zone:  # the task's D (set by the fit): the zone's width from the ID
+            self.register_buffer("task_D", torch.ones(()))
         self.decoder = Decoder(latent, hidden, n_condition)
         # subject identity (docs/models.md): one learned vector per training subject, part of
         # the decoder's condition, drawn at sd ``subject_init`` (small: the fit begins at the
@@ -243,10 +249,20 @@ class CVAE(nn.Module):
             parts.append((fitts_id - 5.0).expand_as(d2t)[..., None])
         if self.condition_on_gain:
             parts.append(((gain - self.mean[2]) / self.std[2])[..., None])
+        if self.condition_on_zone:
+            parts.append(self.zone(d2t, fitts_id)[..., None])
         if self.subjects is not None:
             ones = (1,) * (d2t.dim() - 1)
             parts.append(person.reshape(len(person), *ones, -1).expand(*d2t.shape, -1))
         return torch.cat(parts, -1)
+
+    def zone(self, d2t: torch.Tensor, fitts_id: torch.Tensor) -> torch.Tensor:
+        """d2t in half zone widths, log-compressed far away: asinh(2 d2t / W(ID)). Normalized
+        by the reach, d2t resolves the zone poorly (at ID 6 its half-width is 0.04 sd of d2t)
+        and the learned person may rest just past it, pushing nothing; in these units the
+        zone's edge is at +-0.88 whatever the ID."""
+        per_width = (torch.exp2(fitts_id) - 1.0).expand_as(d2t) / self.task_D
+        return torch.asinh(2.0 * d2t * per_width)
 
     def person(self, subject: torch.Tensor | None) -> torch.Tensor | None:
         """The learned vectors of training subjects (indices); None without identity."""
@@ -437,6 +453,8 @@ def cache_path(cfg: DictConfig, data_hash: str) -> Path:
     parts = {"data": data_hash, "fit": fit_settings(cfg)}
     if int(cfg.human.adaptive_trials) > 0:  # its data also holds the panel under these gains
         parts["adaptive"] = adaptive_key(cfg)
+    if int(cfg.human.recovery_trials) > 0:  # ... and the panel from starts outside the zone
+        parts["recovery"] = {k: section_key(cfg, k) for k in ("panel", "plant", "task", "source")}
     key = digest(parts)
     return Path(cfg.paths.cache) / "human" / f"cvae-{key}.pt"
 
@@ -456,14 +474,15 @@ def build(conf: dict, n_subjects: int = 0) -> CVAE:
     return CVAE(conf["window"], list(conf["channels"]), conf["kernel"], conf["latent"],
                 conf["hidden"], bool(conf.get("condition_on_id", True)),
                 bool(conf.get("condition_on_gain", False)), n_subjects,
-                int(conf.get("subject_dim", 0)), float(conf.get("subject_init", 0.1)))  # fmt: skip
+                int(conf.get("subject_dim", 0)), float(conf.get("subject_init", 0.1)),
+                bool(conf.get("condition_on_zone", False)))  # fmt: skip
 
 
 def load_cvae(path: str | Path, cfg: DictConfig | None = None) -> tuple[CVAE, dict]:
     state, manifest = load_checkpoint(path, "human")
     conf = manifest["config"]
-    if cfg is not None:  # a fit at subject_dim's default does not record it
-        check_matches("human", {"config": {"subject_dim": 0, **conf}},
+    if cfg is not None:  # a fit at these fields' defaults does not record them
+        check_matches("human", {"config": {"subject_dim": 0, "condition_on_zone": False, **conf}},
                       {k: _plain(cfg.human[k]) for k in SHAPE_KEYS})  # fmt: skip
     model = build(conf, len(manifest.get("subjects", [])))
     try:
@@ -535,6 +554,9 @@ class CVAEHumanConfig:
     hidden: int = 32  # LSTM
     condition_on_id: bool = True  # the decoder also sees the task's ID (besides d2t)
     condition_on_gain: bool = True  # ... and the gain G_H it last felt
+    # ... and d2t in half zone widths (ours, docs/models.md): where the zone's edge is (in
+    # every key: its default changed, and a model without it is another person)
+    condition_on_zone: bool = True
     # subject identity (ours, docs/models.md): a learned vector of this size per training
     # subject in the decoder's condition; 0: one average person, as in the thesis
     subject_dim: int = field(default=0, metadata=KEY_UNLESS_DEFAULT)
@@ -558,11 +580,16 @@ class CVAEHumanConfig:
     # the store's panel this many times per ID under ANN-only and under random multipliers
     # (the estimator's gains, which layer two acts on); 0: the fixed-gain protocol alone
     adaptive_trials: int = field(default=0, metadata=KEY_UNLESS_DEFAULT)
-    # latent noise far from the target, in latent standard units. 0.2 is calibrated: the
+    # recovery trials added to the data (ours, docs/models.md): each subject of the store's
+    # panel this many times per ID from a cart at rest outside the zone (short of it or past
+    # it), under the fixed gains in turn: the correction from rest the protocol seldom shows
+    # (0: the protocol alone; in every key, as condition_on_zone)
+    recovery_trials: int = 10
+    # latent noise far from the target, in latent standard units. 0.6 is calibrated: the
     # spread of F_ave across simulated episodes of one condition matches the spread across
-    # one subject's trials (README); 1 (the prior's scale) drives the decoder off its
-    # posterior and it under-pushes at low gains
-    xi_0: float = field(default=0.2, metadata=USE_ONLY)
+    # one subject's trials (docs/results.md; 0.2 for the thesis' conditions alone); 1 (the
+    # prior's scale) drives the decoder off its posterior and it under-pushes at low gains
+    xi_0: float = field(default=0.6, metadata=USE_ONLY)
     # m: the noise shrinks as exp(-|d2t| / lambda) near the target
     xi_lambda: float = field(default=0.05, metadata=USE_ONLY)
     # N, a physical bound on what the model may output
@@ -583,6 +610,7 @@ class CVAEHumanConfig:
         require(self.force_input_noise >= 0, "force_input_noise", "must be >= 0")
         require(self.rollout_epochs >= 0, "rollout_epochs", "must be >= 0")
         require(self.adaptive_trials >= 0, "adaptive_trials", "must be >= 0")
+        require(self.recovery_trials >= 0, "recovery_trials", "must be >= 0")
         require_positive(self, "rollout_batch", "rollout_lr")
         require(self.xi_0 >= 0, "xi_0", "must be >= 0")
         require_positive(self, "xi_lambda")

@@ -100,11 +100,7 @@ def adaptive_gain_trials(cfg: DictConfig, store: TrialStore,
     ``ADAPTIVE_CONTROLLERS`` (ANN-only; ANN with a uniformly random multiplier each decision),
     recorded as the store records its trials: the person's response to the gain changes layer
     two makes, which the fixed-gain protocol never shows it (a deviation from the thesis)."""
-    if not str(store.manifest.get("source", "")).startswith("synthetic"):
-        raise ConfigError("human.adaptive_trials", (
-            "simulates the store's synthetic panel under adaptive gains; the store "
-            f"{store.path} holds recorded trials (source {store.manifest.get('source')}): set "
-            "human.adaptive_trials=0"))  # fmt: skip
+    _require_synthetic(store, "adaptive_trials", "under adaptive gains")
     k = int(cfg.human.adaptive_trials)
     subjects = sorted({int(t["subject"]) for t in store.trials})
     cells = [(s, fid) for s in subjects for fid in FITTS_IDS for _ in range(k)]
@@ -123,6 +119,50 @@ def adaptive_gain_trials(cfg: DictConfig, store: TrialStore,
             a = {key: eps.trace(i, key) for key in ("F_h", "v", "G_H", "x")}
             out.append({"subject": subject, "id": fid, "controller": controller,
                         "channels": channels(a, D)})  # fmt: skip
+    return out
+
+
+def _require_synthetic(store: TrialStore, option: str, how: str) -> None:
+    if not str(store.manifest.get("source", "")).startswith("synthetic"):
+        raise ConfigError(f"human.{option}", (
+            f"simulates the store's synthetic panel {how}; the store {store.path} holds "
+            f"recorded trials (source {store.manifest.get('source')}): set "
+            f"human.{option}=0"))  # fmt: skip
+
+
+# where a recovery trial starts, in half zone widths from the target (either side, uniform)
+RECOVERY_OFFSETS = (1.0, 5.0)
+
+
+def recovery_trials(cfg: DictConfig, store: TrialStore, progress: bool = True) -> list[dict]:
+    """``human.recovery_trials`` trials per subject and ID of the store's panel from a cart at
+    rest outside the zone, short of it or past it (``RECOVERY_OFFSETS``), under the fixed
+    gains in turn: how a person corrects from rest, which the protocol's reaches from x = 0
+    seldom show (the panel's people overshoot while moving and pull back; the learned person,
+    once at rest past the zone, may never have seen that state). A deviation from the
+    thesis, opt-in."""
+    _require_synthetic(store, "recovery_trials", "from starts outside the zone")
+    k = int(cfg.human.recovery_trials)
+    subjects = sorted({int(t["subject"]) for t in store.trials})
+    cells = [(s, fid, FIXED[r % len(FIXED)]) for s in subjects for fid in FITTS_IDS
+             for r in range(k)]  # fmt: skip
+    gen = torch.Generator().manual_seed(int(cfg.source.seed) + 11)  # not the store's draws
+    lo, hi = RECOVERY_OFFSETS
+    halves = lo + (hi - lo) * torch.rand(len(cells), generator=gen)
+    side = torch.where(torch.rand(len(cells), generator=gen) < 0.5, -1.0, 1.0)
+    D = float(cfg.task.D)
+    half = torch.tensor([zone_width(D, fid) / 2 for _, fid, _ in cells])
+    reset = {"subject": torch.tensor([s for s, _, _ in cells]),
+             "fitts_id": torch.tensor([float(f) for _, f, _ in cells]),
+             "G_fixed": torch.tensor([float(cfg.plant[f"G_{c}"]) for _, _, c in cells]),
+             "x0": (D + side * halves * half).float()}  # fmt: skip
+    eps = run_episodes(panel_config(cfg), len(cells), seed=int(cfg.source.seed) + 11,
+                       batch=len(cells), reset=reset, progress=progress,
+                       desc="recovery trials")  # fmt: skip
+    out = []
+    for i, (subject, fid, _) in enumerate(cells):
+        a = {key: eps.trace(i, key) for key in ("F_h", "v", "G_H", "x")}
+        out.append({"subject": subject, "id": fid, "channels": channels(a, D)})
     return out
 
 
@@ -179,16 +219,22 @@ def fit_model(
     seqs = {i: trial_channels(store, i) for i in fixed}
     ids = {i: float(store.trials[i]["id"]) for i in fixed}
     whose = {i: store.trials[i]["subject"] for i in fixed}
-    adaptive: list[int] = []  # indices after the store's own
-    if int(h.adaptive_trials) > 0:
-        for k, t in enumerate(adaptive_gain_trials(cfg, store, progress), len(store.trials)):
-            seqs[k], ids[k], whose[k] = t["channels"], float(t["id"]), t["subject"]
-            adaptive.append(k)
-        more_train, more_val = split(adaptive, float(h.train_fraction), int(h.fit_seed))
-        train_idx, val_idx = train_idx + more_train, val_idx + more_val
+    added = {}  # simulated trials beside the store's (indices after its own), by kind
+    for kind, make in (("adaptive_trials", adaptive_gain_trials),
+                       ("recovery_trials", recovery_trials)):  # fmt: skip
+        if int(h[kind]) > 0:
+            start = len(store.trials) + sum(len(v) for v in added.values())
+            added[kind] = []
+            for k, t in enumerate(make(cfg, store, progress), start):
+                seqs[k], ids[k], whose[k] = t["channels"], float(t["id"]), t["subject"]
+                added[kind].append(k)
+            more_train, more_val = split(added[kind], float(h.train_fraction), int(h.fit_seed))
+            train_idx, val_idx = train_idx + more_train, val_idx + more_val
     torch.manual_seed(int(h.fit_seed))
     index = {s: k for k, s in enumerate(sorted(set(whose.values())))}
     model = build(fit_settings(cfg), len(index))
+    if model.condition_on_zone:
+        model.task_D.fill_(float(store.manifest["D"]))
     subj = None  # each trial's subject index, with subject identity
     if model.subjects is not None:
         subj = {i: index[whose[i]] for i in seqs}
@@ -211,7 +257,9 @@ def fit_model(
         "epochs_run": len(history),
         "train_trials": len(train_idx),
         "validation_trials": len(val_idx),
-        "adaptive_trials": len(adaptive),  # of those, simulated under adaptive gains
+        # of those, simulated under adaptive gains / from starts outside the zone
+        "adaptive_trials": len(added.get("adaptive_trials", [])),
+        "recovery_trials": len(added.get("recovery_trials", [])),
         "data_hash": store.data_hash,
         "history": history,
         "rollout_history": rollout_history,
@@ -291,8 +339,10 @@ def cached_metrics(path: Path) -> dict:
 
 # --------------------------------------------------------------------------- closed loop
 def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: float,
-                 velocity_weight: float = 0.0, subjects: list[int] | None = None):  # fmt: skip
-    """Free-running loss: the person drives the (differentiable) plant from rest under each
+                 velocity_weight: float = 0.0, subjects: list[int] | None = None,
+                 D: float | None = None):  # fmt: skip
+    """Free-running loss: the person drives the (differentiable) plant from rest (where each
+    trial started: ``D`` less its first d2t; x = 0 when ``D`` is None) under each
     trial's recorded gain (constant in a fixed-gain trial, replayed tick by tick in an
     adaptive-gain one); the simulated cart must follow the recorded one and stay where it
     parked.
@@ -308,7 +358,9 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
     mask_x = torch.zeros(B, T)
     mask_F = torch.zeros(B, T)
     G_rec = torch.zeros(B, T)  # the recorded gain, replayed (held at its last value after)
-    D = float(seqs[0][0, 3])  # d2t at rest = D (the cart starts at x = 0)
+    if D is None:
+        D = float(seqs[0][0, 3])  # d2t at rest = D (the cart starts at x = 0)
+    d2t0 = torch.stack([s[0, 3] for s in seqs])
     for b, s in enumerate(seqs):
         n = len(s)
         x_rec[b, :n] = D - s[:, 3]
@@ -320,15 +372,15 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
         mask_x[b, : n + extend] = 1.0
         mask_F[b, :n] = 1.0
     fitts_id = torch.tensor(ids, dtype=torch.float32)
-    state = plant.initial_state(B)
+    x = D - d2t0
+    state = plant.initial_state(B, x.clone())
     win = torch.zeros(B, window, len(CHANNELS))
     win[..., 2] = G_rec[:, :1]
-    win[..., 3] = D
+    win[..., 3] = d2t0[:, None]
     hidden = model.decoder.lstm.hidden_size
     h = torch.zeros(1, B, hidden)
     c = torch.zeros(1, B, hidden)
     F = torch.zeros(B)
-    x = torch.zeros(B)
     v = torch.zeros(B)
     xs, vs, Fs = [], [], []
     person = _person(model, subjects)
@@ -373,7 +425,8 @@ def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True,
             idx = batches[b]
             loss = rollout_loss(model, plant, [seqs[i] for i in idx], [ids[i] for i in idx],
                                 int(h.window), extend, float(h.rollout_force_weight),
-                                float(h.rollout_velocity_weight), _pick(subj, idx))  # fmt: skip
+                                float(h.rollout_velocity_weight), _pick(subj, idx),
+                                float(cfg.task.D))  # fmt: skip
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
