@@ -13,7 +13,8 @@ from comanip.stages.resolve import training_key
 def person(path, seed: int, store: str = "/data/trials"):
     torch.manual_seed(seed)
     cfg = comanip.compose(["human=cvae"])
-    m = CVAE(40, [8, 16], 5, 8, 32, condition_on_id=True, condition_on_gain=True)
+    m = CVAE(40, [8, 16], 5, 8, 32, condition_on_id=True, condition_on_gain=True,
+             condition_on_zone=True)  # fmt: skip
     save_checkpoint(path, "human", m.state_dict(), {"config": fit_settings(cfg), "store": store})
     return path
 

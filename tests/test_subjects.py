@@ -18,7 +18,8 @@ SUBJECTS = [0, 1, 2, 3, 4, 5]  # the store's subject ids, in the model's order
 def identity_model(seed: int = 0) -> CVAE:
     torch.manual_seed(seed)
     m = CVAE(40, [8, 16], 5, 8, 32, condition_on_id=True, condition_on_gain=True,
-             n_subjects=len(SUBJECTS), subject_dim=2)  # fmt: skip
+             n_subjects=len(SUBJECTS), subject_dim=2, condition_on_zone=True)  # fmt: skip
+    m.task_D.fill_(0.4)
     m.mean.copy_(torch.tensor([10.0, 0.1, 1.0, 0.2]))
     m.std.copy_(torch.tensor([15.0, 0.1, 0.8, 0.15]))
     with torch.no_grad():  # people far apart, so that they push differently
