@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -474,3 +475,27 @@ def test_decoder_cell_is_the_lstm_step_written_out():
     y, (h, c) = dec.cell(x, state)
     for a, b in ((y, y_ref), (h, h_ref), (c, c_ref)):
         torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-6)
+
+
+def test_a_recorded_store_fits_its_person_with_the_defaults(tmp_path, small_store):
+    """Recorded people have no panel to simulate: the default recovery trials are dropped where
+    the fit is resolved (the resolved config and the key say so), not refused."""
+    from comanip.artifacts.store import write_store
+    from comanip.humans.cvae import cache_path
+    from comanip.stages.resolve import prepare
+
+    cfg, store = small_store
+    fixed = [i for i, t in enumerate(store.trials) if t["condition"] != "adaptive"][:12]
+    recorded = write_store(tmp_path / "rec", [store.trials[i] for i in fixed],
+                           [store.trial(i) for i in fixed], source="csv:/data/people",
+                           D=float(store.manifest["D"]), config_hash="import")  # fmt: skip
+    given = comanip.compose(["human=cvae", f"paths.cache={tmp_path / 'cache'}",
+                             f"data.store={recorded}", "human.epochs=1",
+                             "human.rollout_epochs=0"])  # fmt: skip
+    assert given.human.recovery_trials > 0  # the default
+    out = prepare(given, skip=("scalers", "intent", "agent"), say=lambda *_: None)
+    assert out.human.recovery_trials == 0
+    metrics = json.loads(Path(out.human.checkpoint).with_suffix(".json").read_text())
+    assert metrics["recovery_trials"] == 0
+    assert metrics["train_trials"] + metrics["validation_trials"] == len(fixed)
+    assert Path(out.human.checkpoint) == cache_path(out, metrics["data_hash"])

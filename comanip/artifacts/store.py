@@ -102,6 +102,12 @@ class TrialStore:
     def data_hash(self) -> str:
         return self.manifest["data_hash"]
 
+    @property
+    def synthetic(self) -> bool:
+        """Collected from the synthetic panel (so its people can be simulated again), not
+        imported from recorded trials."""
+        return str(self.manifest.get("source", "")).startswith("synthetic")
+
 
 def _typed_trial(row: dict) -> dict:
     out = dict(row)

@@ -123,7 +123,7 @@ def adaptive_gain_trials(cfg: DictConfig, store: TrialStore,
 
 
 def _require_synthetic(store: TrialStore, option: str, how: str) -> None:
-    if not str(store.manifest.get("source", "")).startswith("synthetic"):
+    if not store.synthetic:
         raise ConfigError(f"human.{option}", (
             f"simulates the store's synthetic panel {how}; the store {store.path} holds "
             f"recorded trials (source {store.manifest.get('source')}): set "

@@ -60,11 +60,20 @@ def prepare(cfg: DictConfig, *, skip: tuple[str, ...] = (), store: bool = False,
             out.intent.checkpoint = str(_cached(out, the_store(), estimator.cache_path,
                                                 _fit_intent, "intent estimator", say))  # fmt: skip
         if cvae.learned(out) and _wants(out.human.checkpoint, "human", skip):
+            _recorded_people_only(out, the_store())
             out.human.checkpoint = str(_cached(out, the_store(), cvae.cache_path, _fit_human,
                                                "C-VAE person", say))  # fmt: skip
         if out.agent.kind == "ddqn" and _wants(out.agent.checkpoint, "agent", skip):
             out.agent.checkpoint = str(resolve_agent_checkpoint(out, say=say))
     return out
+
+
+def _recorded_people_only(cfg: DictConfig, store: TrialStore) -> None:
+    """A recorded store has no panel to simulate from rest outside the zone: its person is
+    keyed and fitted without recovery trials (the resolved config says so). Adaptive-gain
+    trials are opt-in, so asking for them on recorded people stays an error."""
+    if not store.synthetic and int(cfg.human.get("recovery_trials", 0)) > 0:
+        cfg.human.recovery_trials = 0
 
 
 def _uses_estimator(cfg: DictConfig) -> bool:
