@@ -461,6 +461,9 @@ def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkp
     recover = key("human.recovery_trials=4")
     assert recover != cache_path(base, "d") and recover != key("human.recovery_trials=8")
     assert recover == key("human.recovery_trials=4", f"intent.checkpoint={other}")
+    # ... and the shield they run under, when it is not the default (which keeps the old key)
+    assert recover == key("human.recovery_trials=4", "safety.v_limit=1.0")
+    assert recover != key("human.recovery_trials=4", "safety.v_limit=0.3")
     assert key("human.condition_on_zone=false") != cache_path(base, "d")  # another model
 
 

@@ -19,7 +19,7 @@ from comanip.artifacts.store import (
     export_csv,
 )
 from comanip.collect import run as collect
-from comanip.stages.collect import protocol, store_path
+from comanip.stages.collect import config_hash, protocol, store_path
 
 GOLDEN = Path(__file__).parent / "golden" / "import"
 
@@ -98,6 +98,23 @@ def test_auto_store_lives_in_the_cache_keyed_by_config(tmp_path):
     before = store_path(cfg).stat().st_mtime_ns
     collect(cfg)  # reused, not rebuilt
     assert store_path(cfg).stat().st_mtime_ns == before
+
+
+def test_injected_faults_do_not_reach_the_store(tmp_path):
+    """The protocol records clean sensors: a robustness run (``faults=moderate``) on an empty
+    cache builds the clean store under the clean key, not a faulty one in its place."""
+    clean = collect(comanip.compose([f"paths.cache={tmp_path / 'a'}", "source.sessions=1"]))
+    faulty = collect(comanip.compose([f"paths.cache={tmp_path / 'b'}", "source.sessions=1",
+                                      "faults=moderate"]))  # fmt: skip
+    assert faulty.path.name == clean.path.name and faulty.data_hash == clean.data_hash
+
+
+def test_a_shield_other_than_the_default_keys_its_own_store():
+    """The shield shapes what the protocol records (it stops a robot that moves too fast); at
+    its defaults the key is the one stores were cached under."""
+    base = config_hash(comanip.compose([]))
+    assert base == config_hash(comanip.compose(["safety.v_limit=1.0"]))  # the default
+    assert base != config_hash(comanip.compose(["safety.v_limit=0.3"]))
 
 
 def test_explicit_store_is_not_overwritten(tmp_path):

@@ -49,6 +49,14 @@ def section_key(cfg: DictConfig, section: str, levels: tuple[str, ...] = FIT) ->
             if not _left_out(schema, name, node)}  # fmt: skip
 
 
+def changed_fields(cfg: DictConfig, section: str, levels: tuple[str, ...] = FIT) -> dict[str, Any]:
+    """The key fields of a section that differ from its schema's defaults: how a section
+    joins a key that artifacts were cached under before it (at its defaults, the key is the
+    old one)."""
+    defaults = OmegaConf.to_container(OmegaConf.structured(schema_of(cfg, section)))
+    return {k: v for k, v in section_key(cfg, section, levels).items() if v != defaults[k]}
+
+
 def _left_out(schema: type, name: str, node: dict) -> bool:
     """A field at its added default, or one that matters only with a switch that is off."""
     f = schema.__dataclass_fields__[name]

@@ -30,7 +30,7 @@ from comanip.artifacts.checkpoints import (
     load_checkpoint,
     resolved,
 )
-from comanip.artifacts.keys import digest, section_key
+from comanip.artifacts.keys import changed_fields, digest, section_key
 from comanip.config import (
     KEY_UNLESS_DEFAULT,
     NOT_IN_KEY,
@@ -455,6 +455,8 @@ def cache_path(cfg: DictConfig, data_hash: str) -> Path:
         parts["adaptive"] = adaptive_key(cfg)
     if int(cfg.human.recovery_trials) > 0:  # ... and the panel from starts outside the zone
         parts["recovery"] = {k: section_key(cfg, k) for k in ("panel", "plant", "task", "source")}
+        if shield := changed_fields(cfg, "safety"):  # their shield, when not the default
+            parts["recovery"]["safety"] = shield
     key = digest(parts)
     return Path(cfg.paths.cache) / "human" / f"cvae-{key}.pt"
 

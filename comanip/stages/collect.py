@@ -14,6 +14,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from comanip.agents.policies import FixedAgentConfig
+from comanip.artifacts.keys import changed_fields
 from comanip.artifacts.store import (
     FORMAT,
     DataError,
@@ -21,13 +22,24 @@ from comanip.artifacts.store import (
     import_csv,
     write_store,
 )
-from comanip.config import CONDITIONS, FITTS_IDS, RewardConfig, component, derive, require, schema
+from comanip.config import (
+    CONDITIONS,
+    FITTS_IDS,
+    FaultsConfig,
+    RewardConfig,
+    component,
+    derive,
+    require,
+    schema,
+)
 from comanip.humans.parametric import ParametricHumanConfig
 from comanip.intent.estimator import NoIntentConfig
 from comanip.utils import check_writable
 
 Collected = tuple[list[dict], list[dict], str, str]  # trials, arrays, source, config hash
-SIM_VERSION = "sim-1"  # bump when the simulated people or plant change what a store holds
+# bump when the simulated people or plant change what a store holds (sim-1: stores from before
+# the shield, which held other trials under the same key)
+SIM_VERSION = "sim-2"
 
 
 # --------------------------------------------------------------------------- config hash
@@ -39,6 +51,9 @@ def config_hash(cfg: DictConfig) -> str:
         for k in ("plant", "task", "panel", "source")
     }
     parts["sim"] = SIM_VERSION
+    shield = changed_fields(cfg, "safety")  # the robot's shield, when it is not the default
+    if shield:
+        parts["safety"] = shield
     text = json.dumps(parts, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -82,11 +97,13 @@ def protocol(cfg: DictConfig) -> list[dict]:
 
 
 def panel_config(cfg: DictConfig) -> DictConfig:
-    """The config the protocol runs under: the synthetic panel with fixed gains (whatever
-    person, agent or intent estimator ``cfg`` has chosen for its own stage)."""
+    """The config the protocol runs under: the synthetic panel with fixed gains and clean
+    sensors (whatever person, agent, intent estimator or injected faults ``cfg`` has chosen
+    for its own stage: a robustness run must not build the store its faults would corrupt)."""
     out = derive(
         cfg,
         agent=FixedAgentConfig(gain="nom"),
+        faults=FaultsConfig(),
         intent=NoIntentConfig(window=int(cfg.intent.window)),
         human=ParametricHumanConfig(),
         reward=RewardConfig(scalers="none"),  # a store records no reward
