@@ -37,8 +37,8 @@ from comanip.intent.estimator import NoIntentConfig
 from comanip.utils import check_writable
 
 Collected = tuple[list[dict], list[dict], str, str]  # trials, arrays, source, config hash
-# bump when the simulated people or plant change what a store holds (sim-1: stores from before
-# the shield, which held other trials under the same key)
+# bump when the simulated people or plant change what a store holds (sim-2: caches still held
+# sim-1 stores written by older code, whose trials differ from today's under the same key)
 SIM_VERSION = "sim-2"
 
 
