@@ -391,8 +391,8 @@ def test_rollout_replays_the_recorded_gain_tick_by_tick():
     stepped = constant.clone()
     stepped[100:, 2] = 3.0
     with torch.no_grad():
-        losses = [float(rollout_loss(m, plant, [s], [6.0], 40, 10, 0.3, 1.0)) for s in
-                  (constant, constant.clone(), stepped)]  # fmt: skip
+        losses = [float(rollout_loss(m, plant, [s], [6.0], 40, 10, 0.3, 1.0, None, D=0.4))
+                  for s in (constant, constant.clone(), stepped)]  # fmt: skip
     assert losses[0] == losses[1] and losses[2] != losses[0]
 
 
@@ -426,7 +426,7 @@ def test_rollout_starts_the_cart_where_the_trial_started():
     drifting = resting.clone()
     drifting[75:, 3] = 0.015  # the record moves on: a cart that stays is 2 mm off
     with torch.no_grad():
-        losses = [float(rollout_loss(m, plant, [s], [6.0], 40, 10, 0.3, 1.0, D=0.4))
+        losses = [float(rollout_loss(m, plant, [s], [6.0], 40, 10, 0.3, 1.0, None, D=0.4))
                   for s in (resting, drifting)]  # fmt: skip
     assert losses[0] == 0.0 and losses[1] > 0.0
 

@@ -140,7 +140,7 @@ def recovery_trials(cfg: DictConfig, store: TrialStore, progress: bool = True) -
     gains in turn: how a person corrects from rest, which the protocol's reaches from x = 0
     seldom show (the panel's people overshoot while moving and pull back; the learned person,
     once at rest past the zone, may never have seen that state). A deviation from the
-    thesis, opt-in."""
+    thesis, on by default (``human.recovery_trials=0`` turns it off)."""
     _require_synthetic(store, "recovery_trials", "from starts outside the zone")
     k = int(cfg.human.recovery_trials)
     subjects = sorted({int(t["subject"]) for t in store.trials})
@@ -339,10 +339,9 @@ def cached_metrics(path: Path) -> dict:
 
 # --------------------------------------------------------------------------- closed loop
 def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: float,
-                 velocity_weight: float = 0.0, subjects: list[int] | None = None,
-                 D: float | None = None):  # fmt: skip
+                 velocity_weight: float, subjects: list[int] | None, D: float):  # fmt: skip
     """Free-running loss: the person drives the (differentiable) plant from rest (where each
-    trial started: ``D`` less its first d2t; x = 0 when ``D`` is None) under each
+    trial started: the task's ``D`` less its first d2t) under each
     trial's recorded gain (constant in a fixed-gain trial, replayed tick by tick in an
     adaptive-gain one); the simulated cart must follow the recorded one and stay where it
     parked.
@@ -358,8 +357,6 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
     mask_x = torch.zeros(B, T)
     mask_F = torch.zeros(B, T)
     G_rec = torch.zeros(B, T)  # the recorded gain, replayed (held at its last value after)
-    if D is None:
-        D = float(seqs[0][0, 3])  # d2t at rest = D (the cart starts at x = 0)
     d2t0 = torch.stack([s[0, 3] for s in seqs])
     for b, s in enumerate(seqs):
         n = len(s)
@@ -426,7 +423,7 @@ def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True,
             loss = rollout_loss(model, plant, [seqs[i] for i in idx], [ids[i] for i in idx],
                                 int(h.window), extend, float(h.rollout_force_weight),
                                 float(h.rollout_velocity_weight), _pick(subj, idx),
-                                float(cfg.task.D))  # fmt: skip
+                                float(store.manifest["D"]))  # the trials' D  # fmt: skip
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
