@@ -19,8 +19,10 @@ from comanip.humans.cvae import (
     decoder_module,
     encoder_module,
     fit_settings,
+    gain_rate,
     kl_divergence,
     load_cvae,
+    perceived,
     xi,
 )
 from comanip.sim.task import zone_width
@@ -72,20 +74,22 @@ def test_kl_and_xi_law():
     assert scale[2].item() == pytest.approx(1.0, abs=1e-6)
 
 
+@pytest.mark.parametrize("rate", [1.0, 0.05])
 @pytest.mark.parametrize("zone", [False, True])
 @pytest.mark.parametrize("incremental", [False, True])
-def test_stepping_tick_by_tick_equals_the_whole_sequence(incremental, zone):
+def test_stepping_tick_by_tick_equals_the_whole_sequence(incremental, zone, rate):
     """The person a tick at a time (the window convolved whole, or its encoder's columns
     moved on, the compiled tick's way) pushes what the teacher-forced sequence predicts
-    (also with the zone among the decoder's conditions)."""
+    (also with the zone among the decoder's conditions, and with a perceived gain that lags
+    the trial's changing one)."""
     m = model(zone=zone)
     seq = trial()
     windows, d2t, _, _ = batch_tensors([seq], 40)
     with torch.no_grad():
-        y, _, _ = m(windows, d2t, torch.tensor([[6.0]]))
+        y, _, _ = m(windows, d2t, torch.tensor([[6.0]]), gain_rate=rate)
     whole = m.force(y[0])
     person = CVAEHuman(m, D=0.4, xi_0=0.0, xi_lambda=0.05, force_limit=1e9,
-                       incremental=incremental)  # fmt: skip
+                       incremental=incremental, gain_rate=rate)  # fmt: skip
     state = person.initial_state(1)
     person.reset(state, torch.tensor([True]), torch.tensor([0]), torch.tensor([6.0]),
                  seq[0:1, 2], torch.Generator(), torch.zeros(1))  # fmt: skip
@@ -99,6 +103,35 @@ def test_stepping_tick_by_tick_equals_the_whole_sequence(incremental, zone):
         person(td)
         stepped.append(td["F_h"][0])
     assert torch.allclose(torch.stack(stepped), whole, atol=1e-5, rtol=1e-5)
+
+
+def test_the_perceived_gain_lags_a_change_and_is_the_gain_when_it_is_constant():
+    """First order: after n ticks of a step the perceived gain has moved 1 - (1 - a)^n of
+    it; a constant gain is perceived as itself, exactly (a fixed-gain person is unchanged)."""
+    step_up = torch.cat((torch.full((1, 10), 1.0), torch.full((1, 50), 3.0)), 1)
+    seen = perceived(step_up, 0.1)
+    assert torch.equal(seen[:, :10], step_up[:, :10])
+    n = torch.arange(1, 51, dtype=torch.float32)
+    assert torch.allclose(seen[0, 10:], 1.0 + 2.0 * (1.0 - 0.9**n), atol=1e-5)
+    flat = torch.full((2, 30), 1.7)
+    assert torch.equal(perceived(flat, 0.1), flat) and torch.equal(perceived(step_up, 1.0), step_up)
+    assert gain_rate(0.0, 0.008) == 1.0 and gain_rate(0.4, 0.008) == pytest.approx(0.02)
+
+
+def test_a_lagged_gain_changes_the_person_only_where_the_gain_changes():
+    """The same trial at one fixed gain: the same forces whatever the lag; with the gain
+    changing along the trial the lagged person pushes otherwise."""
+    m, seq = model(), trial()
+    fixed = seq.clone()
+    fixed[:, 2] = 1.3
+    out = {}
+    for name, s in (("fixed", fixed), ("changing", seq)):
+        windows, d2t, _, _ = batch_tensors([s], 40)
+        with torch.no_grad():
+            out[name] = [m(windows, d2t, torch.tensor([[6.0]]), gain_rate=r)[0]
+                         for r in (1.0, 0.05)]  # fmt: skip
+    assert torch.equal(out["fixed"][0], out["fixed"][1])
+    assert not torch.allclose(out["changing"][0], out["changing"][1], atol=1e-3)
 
 
 @pytest.mark.parametrize("window, channels, kernel", [
@@ -394,6 +427,11 @@ def test_rollout_replays_the_recorded_gain_tick_by_tick():
         losses = [float(rollout_loss(m, plant, [s], [6.0], 40, 10, 0.3, 1.0, None, D=0.4))
                   for s in (constant, constant.clone(), stepped)]  # fmt: skip
     assert losses[0] == losses[1] and losses[2] != losses[0]
+    # a lagged perceived gain: nothing changes at a constant gain, the stepped trial does
+    with torch.no_grad():
+        lagged = [float(rollout_loss(m, plant, [s], [6.0], 40, 10, 0.3, 1.0, None, D=0.4,
+                                     rate=0.05)) for s in (constant, stepped)]  # fmt: skip
+    assert lagged[0] == losses[0] and lagged[1] != losses[2]
 
 
 @pytest.mark.slow
@@ -465,6 +503,10 @@ def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkp
     assert recover == key("human.recovery_trials=4", "safety.v_limit=1.0")
     assert recover != key("human.recovery_trials=4", "safety.v_limit=0.3")
     assert key("human.condition_on_zone=false") != cache_path(base, "d")  # another model
+    # the perceived gain's lag: the same fit on fixed-gain trials, another with adaptive ones
+    assert key("human.gain_tau=0.1") == cache_path(base, "d")
+    assert with_ != key("human.adaptive_trials=10", f"intent.checkpoint={intent_checkpoint}",
+                        "human.gain_tau=0.1")  # fmt: skip
 
 
 def test_decoder_cell_is_the_lstm_step_written_out():

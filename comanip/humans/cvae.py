@@ -269,25 +269,57 @@ class CVAE(nn.Module):
         return None if self.subjects is None else self.subjects(subject)
 
     def forward(self, windows: torch.Tensor, d2t: torch.Tensor, fitts_id: torch.Tensor,
-                noise: torch.Tensor | None = None, person: torch.Tensor | None = None):  # fmt: skip
+                noise: torch.Tensor | None = None, person: torch.Tensor | None = None,
+                gain_rate: float = 1.0):  # fmt: skip
         """Teacher-forced run over whole sequences.
 
         ``windows`` [B, T, window, 4] raw, ``d2t`` [B, T] raw, ``fitts_id`` [B, 1] -> (force
         [B, T] normalized, mu, logvar). ``noise`` draws z = mu + sigma noise; None uses mu.
         ``person`` [B, subject_dim]: whose trials they are (with subject identity).
+        ``gain_rate``: the perceived gain's per-tick rate (``perceived``; 1: the gain itself).
         """
         mu, logvar = self.encoder(self.normalize(windows))
         z = mu if noise is None else mu + torch.exp(0.5 * logvar) * noise
-        y, _ = self.decoder(z, self.condition(d2t, fitts_id, windows[..., -1, 2], person))
+        gain = perceived(windows[..., -1, 2], gain_rate)
+        y, _ = self.decoder(z, self.condition(d2t, fitts_id, gain, person))
         return y, mu, logvar
 
 
-def step(model: CVAE, window, h, c, latest, d2t, fitts_id, noise_scale, eps, person=None):
+# The gain the person feels (ours, docs/models.md): a first-order lag of the gain, as people
+# notice a change of the robot's dynamics over a few hundred ms, not within a tick. In a
+# fixed-gain trial it is the gain itself, so the fixed-gain data cannot tell its time constant
+# (``human.gain_tau``); under adaptive gains it decides whether a gain that drops while the
+# person brakes is felt at once (and pushed against, as at a low gain) or after the cart slowed.
+def gain_rate(gain_tau: float, dt: float) -> float:
+    """Per-tick rate of the perceived gain for a time constant ``gain_tau`` s (0: none)."""
+    return 1.0 if gain_tau <= 0 else min(1.0, dt / gain_tau)
+
+
+def perceive(seen: torch.Tensor, gain: torch.Tensor, rate: float) -> torch.Tensor:
+    """One tick of the perceived gain: ``seen`` moves toward ``gain`` by ``rate``."""
+    return gain if rate >= 1.0 else seen + rate * (gain - seen)
+
+
+def perceived(gains: torch.Tensor, rate: float) -> torch.Tensor:
+    """The perceived gain along a sequence ``[B, T]`` from its first value (at rest before the
+    trial, as the simulated person's ``reset``)."""
+    if rate >= 1.0:
+        return gains
+    seen, out = gains[:, 0], []
+    for t in range(gains.shape[1]):
+        seen = perceive(seen, gains[:, t], rate)
+        out.append(seen)
+    return torch.stack(out, 1)
+
+
+def step(model: CVAE, window, h, c, latest, d2t, fitts_id, noise_scale, eps, person=None,
+         gain=None):  # fmt: skip
     """One tick of the person, functionally (usable with gradients): push ``latest`` [B, 4]
-    into ``window``, encode, draw z, advance the LSTM; returns (force N, window, h, c)."""
+    into ``window``, encode, draw z, advance the LSTM; returns (force N, window, h, c).
+    ``gain``: the gain it conditions on (the perceived one; None: ``latest``'s)."""
     window = push(window, latest)
     mu, _ = model.encoder(model.normalize(window))
-    F, h, c = decode(model, mu, h, c, latest, d2t, fitts_id, noise_scale, eps, person)
+    F, h, c = decode(model, mu, h, c, latest, d2t, fitts_id, noise_scale, eps, person, gain)
     return F, window, h, c
 
 
@@ -296,10 +328,11 @@ def push(window: torch.Tensor, latest: torch.Tensor) -> torch.Tensor:
     return torch.cat((window[:, 1:], latest[:, None]), 1)
 
 
-def decode(model: CVAE, mu, h, c, latest, d2t, fitts_id, noise_scale, eps, person=None):
+def decode(model: CVAE, mu, h, c, latest, d2t, fitts_id, noise_scale, eps, person=None,
+           gain=None):  # fmt: skip
     """The tick's latent (``mu`` of the window, drawn around with ``eps``) -> (force N, h, c)."""
     z = mu if eps is None else mu + noise_scale[:, None] * eps
-    cond = model.condition(d2t, fitts_id, latest[:, 2], person)
+    cond = model.condition(d2t, fitts_id, latest[:, 2] if gain is None else gain, person)
     y, (h, c) = model.decoder(z[:, None], cond[:, None], (h, c))
     return model.force(y[:, 0]), h, c
 
@@ -355,8 +388,10 @@ class CVAEHuman(TensorDictModuleBase):
     out_keys = ["F_h", "human"]
 
     def __init__(self, model: CVAE, D: float, xi_0: float, xi_lambda: float, force_limit: float,
-                 people: torch.Tensor | None = None, incremental: bool = False):  # fmt: skip
+                 people: torch.Tensor | None = None, incremental: bool = False,
+                 gain_rate: float = 1.0):  # fmt: skip
         super().__init__()
+        self.gain_rate = gain_rate  # the perceived gain's (``perceive``); 1: the gain itself
         # incremental: the encoder's columns kept and moved on a tick (``Encoder.advance``),
         # not the window convolved whole: equal to float rounding, ~10x less work a tick; the
         # compiled tick's choice (the eager tick keeps the exact arithmetic of its hashes)
@@ -382,6 +417,7 @@ class CVAEHuman(TensorDictModuleBase):
             "h": torch.zeros(batch, self.hidden),
             "c": torch.zeros(batch, self.hidden),
             "G_prev": torch.ones(batch),  # the gain of the last tick (the window's latest)
+            "G_seen": torch.ones(batch),  # the gain as the person feels it (``perceive``)
             "id": torch.full((batch,), 6.0),
         }
         if self.people is not None:
@@ -401,6 +437,7 @@ class CVAEHuman(TensorDictModuleBase):
         state["h"][mask] = 0.0
         state["c"][mask] = 0.0
         state["G_prev"][mask] = G_H0
+        state["G_seen"][mask] = G_H0
         state["id"][mask] = fitts_id.float()
         if self.people is not None:
             state["person"][mask] = self.people[subject]
@@ -417,12 +454,13 @@ class CVAEHuman(TensorDictModuleBase):
         # the window's newest row is the last completed tick: its force, velocity, gain, d2t
         latest = torch.stack((td["F_h"], td["v"], s["G_prev"], d2t), -1)
         s["G_prev"] = td["G_H"].clone()
+        s["G_seen"] = perceive(s["G_seen"], latest[:, 2], self.gain_rate)
         if noise is None:
             eps = torch.randn(len(d2t), self.model.decoder.latent, generator=gen)
         else:
             eps = noise.T
         args = (s["h"][None], s["c"][None], latest, d2t, s["id"],
-                xi(d2t, self.xi_0, self.xi_lambda), eps, s.get("person"))  # fmt: skip
+                xi(d2t, self.xi_0, self.xi_lambda), eps, s.get("person"), s["G_seen"])  # fmt: skip
         if self.incremental:
             F, h, c = decode(self.model, self._encode(s, latest), *args)
         else:
@@ -453,6 +491,8 @@ def cache_path(cfg: DictConfig, data_hash: str) -> Path:
     parts = {"data": data_hash, "fit": fit_settings(cfg)}
     if int(cfg.human.adaptive_trials) > 0:  # its data also holds the panel under these gains
         parts["adaptive"] = adaptive_key(cfg)
+        if float(cfg.human.gain_tau) > 0:  # ... whose changing gain it perceives with a lag
+            parts["adaptive"]["gain_tau"] = float(cfg.human.gain_tau)
     if int(cfg.human.recovery_trials) > 0:  # ... and the panel from starts outside the zone
         parts["recovery"] = {k: section_key(cfg, k) for k in ("panel", "plant", "task", "source")}
         if shield := changed_fields(cfg, "safety"):  # their shield, when not the default
@@ -594,6 +634,10 @@ class CVAEHumanConfig:
     xi_0: float = field(default=0.6, metadata=USE_ONLY)
     # m: the noise shrinks as exp(-|d2t| / lambda) near the target
     xi_lambda: float = field(default=0.05, metadata=USE_ONLY)
+    # s, the time constant of the gain the person feels (``perceive``, docs/models.md); 0: the
+    # gain of the last tick, as before. Fixed-gain trials cannot tell it (their gain is
+    # constant), so it is not fitted; with adaptive-gain trials it shapes the fit and keys it
+    gain_tau: float = field(default=0.0, metadata=USE_ONLY)
     # N, a physical bound on what the model may output
     force_limit: float = field(default=150.0, metadata=USE_ONLY)
     lr: float = 0.001
@@ -615,6 +659,7 @@ class CVAEHumanConfig:
         require(self.recovery_trials >= 0, "recovery_trials", "must be >= 0")
         require_positive(self, "rollout_batch", "rollout_lr")
         require(self.xi_0 >= 0, "xi_0", "must be >= 0")
+        require(self.gain_tau >= 0, "gain_tau", "must be >= 0 (s; 0: the gain itself)")
         require_positive(self, "xi_lambda")
         require(0 < self.train_fraction < 1, "train_fraction", "must be in (0, 1)")
         require(self.subject_dim >= 0, "subject_dim", "must be >= 0")
@@ -627,4 +672,5 @@ class CVAEHumanConfig:
         """The learned person; ``human.checkpoint`` must be a path (resolved at the top)."""
         model, _ = load_cvae(resolved(self.checkpoint, "human.checkpoint"), cfg)
         return CVAEHuman(model, float(cfg.task.D), self.xi_0, self.xi_lambda, self.force_limit,
-                         whom(model, cfg.human), incremental=bool(cfg.env.compile))  # fmt: skip
+                         whom(model, cfg.human), incremental=bool(cfg.env.compile),
+                         gain_rate=gain_rate(self.gain_tau, dt))  # fmt: skip

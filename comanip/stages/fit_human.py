@@ -34,8 +34,10 @@ from comanip.humans.cvae import (
     build,
     cvae_part,
     fit_settings,
+    gain_rate,
     kl_divergence,
     load_cvae,
+    perceive,
     step,
     whom,
 )
@@ -174,10 +176,11 @@ def split(idx: list[int], fraction: float, seed: int) -> tuple[list[int], list[i
 
 
 # --------------------------------------------------------------------------- training
-def losses(model, seqs, ids, window, force_noise=0.0, gen=None, slow_weight=1.0, subjects=None):
+def losses(model, seqs, ids, window, force_noise=0.0, gen=None, slow_weight=1.0, subjects=None,
+           rate: float = 1.0):  # fmt: skip
     """(reconstruction MSE, KL) over a batch of trials; ``gen`` given: training (z sampled,
     noise on the encoder's force channel against exposure bias); ``subjects``: the trials'
-    subject indices (with subject identity)."""
+    subject indices (with subject identity); ``rate``: the perceived gain's (``gain_rate``)."""
     windows, d2t, target, mask = batch_tensors(seqs, window)
     fitts_id = torch.tensor(ids, dtype=torch.float32)[:, None]
     noise = None
@@ -187,7 +190,7 @@ def losses(model, seqs, ids, window, force_noise=0.0, gen=None, slow_weight=1.0,
             jitter = torch.randn(windows.shape[:-1], generator=gen) * force_noise * model.std[0]
             windows = windows.clone()
             windows[..., 0] += jitter
-    y, mu, logvar = model(windows, d2t, fitts_id, noise, _person(model, subjects))
+    y, mu, logvar = model(windows, d2t, fitts_id, noise, _person(model, subjects), rate)
     t = (target - model.mean[0]) / model.std[0]
     m = mask.float()
     if slow_weight != 1.0:  # parking: small corrective forces the MSE would otherwise ignore
@@ -241,7 +244,8 @@ def fit_model(
     stacked = torch.cat([seqs[i] for i in train_idx])
     model.mean.copy_(stacked.mean(0))
     model.std.copy_(stacked.std(0).clamp_min(1e-6))
-    history = teacher_forcing(h, model, seqs, ids, train_idx, val_idx, progress, subj)
+    rate = gain_rate(float(h.gain_tau), float(cfg.plant.dt))  # the perceived gain's
+    history = teacher_forcing(h, model, seqs, ids, train_idx, val_idx, progress, subj, rate)
     rollout_history = []
     if int(h.rollout_epochs) > 0:
         rollout_history = finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress,
@@ -249,7 +253,7 @@ def fit_model(
     model.eval()
     with torch.no_grad():
         v_recon, v_kl = losses(model, [seqs[i] for i in val_idx], [ids[i] for i in val_idx],
-                               int(h.window), subjects=_pick(subj, val_idx))  # fmt: skip
+                               int(h.window), subjects=_pick(subj, val_idx), rate=rate)  # fmt: skip
     metrics = {
         "val_recon_mse_normalized": float(v_recon),
         "val_recon_rmse_N": float(torch.sqrt(v_recon) * model.std[0]),
@@ -280,7 +284,7 @@ def _pick(subj: dict | None, idx: list[int]) -> list[int] | None:
 
 def teacher_forcing(h: DictConfig, model, seqs: dict, ids: dict, train_idx: list[int],
                     val_idx: list[int], progress: bool,
-                    subj: dict | None = None) -> list[dict]:  # fmt: skip
+                    subj: dict | None = None, rate: float = 1.0) -> list[dict]:  # fmt: skip
     """Epochs of teacher-forced ELBO steps with early stopping on the validation trials; the
     best epoch's weights are restored. Returns the per-epoch validation history."""
     opt = torch.optim.Adam(model.parameters(), lr=float(h.lr))
@@ -297,7 +301,7 @@ def teacher_forcing(h: DictConfig, model, seqs: dict, ids: dict, train_idx: list
         for b in torch.randperm(len(batches), generator=gen).tolist():
             recon, kl = losses(model, [seqs[i] for i in batches[b]], [ids[i] for i in batches[b]],
                                window, float(h.force_input_noise), gen, float(h.slow_weight),
-                               _pick(subj, batches[b]))  # fmt: skip
+                               _pick(subj, batches[b]), rate)  # fmt: skip
             opt.zero_grad()
             (recon + klw * kl).backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -305,7 +309,7 @@ def teacher_forcing(h: DictConfig, model, seqs: dict, ids: dict, train_idx: list
         model.eval()
         with torch.no_grad():
             v_recon, v_kl = losses(model, [seqs[i] for i in val_idx], [ids[i] for i in val_idx],
-                                   window, subjects=_pick(subj, val_idx))  # fmt: skip
+                                   window, subjects=_pick(subj, val_idx), rate=rate)  # fmt: skip
         history.append({"epoch": epoch, "val_recon": float(v_recon), "val_kl": float(v_kl)})
         bar.set_postfix(recon=f"{float(v_recon):.4f}", kl=f"{float(v_kl):.3f}")
         if stopper.step(float(v_recon + klw * v_kl), model):
@@ -339,7 +343,8 @@ def cached_metrics(path: Path) -> dict:
 
 # --------------------------------------------------------------------------- closed loop
 def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: float,
-                 velocity_weight: float, subjects: list[int] | None, D: float):  # fmt: skip
+                 velocity_weight: float, subjects: list[int] | None, D: float,
+                 rate: float = 1.0):  # fmt: skip
     """Free-running loss: the person drives the (differentiable) plant from rest (where each
     trial started: the task's ``D`` less its first d2t) under each
     trial's recorded gain (constant in a fixed-gain trial, replayed tick by tick in an
@@ -381,11 +386,13 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
     v = torch.zeros(B)
     xs, vs, Fs = [], [], []
     person = _person(model, subjects)
+    seen = G_rec[:, 0]  # the perceived gain (``rate``), at rest at the trial's first
     for t in range(T):
         d2t = D - x
         # as in the env: the window's newest row holds the last tick's gain, the plant this one's
         latest = torch.stack((F, v, G_rec[:, max(t - 1, 0)], d2t), -1)
-        F, win, h, c = step(model, win, h, c, latest, d2t, fitts_id, None, None, person)
+        seen = perceive(seen, latest[:, 2], rate)
+        F, win, h, c = step(model, win, h, c, latest, d2t, fitts_id, None, None, person, seen)
         x, v, _ = plant.step(state, F, G_rec[:, t])
         xs.append(x)
         vs.append(v)
@@ -423,7 +430,8 @@ def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True,
             loss = rollout_loss(model, plant, [seqs[i] for i in idx], [ids[i] for i in idx],
                                 int(h.window), extend, float(h.rollout_force_weight),
                                 float(h.rollout_velocity_weight), _pick(subj, idx),
-                                float(store.manifest["D"]))  # the trials' D  # fmt: skip
+                                float(store.manifest["D"]),  # the trials' D
+                                gain_rate(float(h.gain_tau), float(cfg.plant.dt)))  # fmt: skip
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
