@@ -417,9 +417,10 @@ class CVAEHuman(TensorDictModuleBase):
             "h": torch.zeros(batch, self.hidden),
             "c": torch.zeros(batch, self.hidden),
             "G_prev": torch.ones(batch),  # the gain of the last tick (the window's latest)
-            "G_seen": torch.ones(batch),  # the gain as the person feels it (``perceive``)
             "id": torch.full((batch,), 6.0),
         }
+        if self.gain_rate < 1.0:  # the gain as the person feels it (``perceive``)
+            state["G_seen"] = torch.ones(batch)
         if self.people is not None:
             state["person"] = self.people[torch.zeros(batch, dtype=torch.long)]
         if self.incremental:
@@ -437,7 +438,8 @@ class CVAEHuman(TensorDictModuleBase):
         state["h"][mask] = 0.0
         state["c"][mask] = 0.0
         state["G_prev"][mask] = G_H0
-        state["G_seen"][mask] = G_H0
+        if self.gain_rate < 1.0:
+            state["G_seen"][mask] = G_H0
         state["id"][mask] = fitts_id.float()
         if self.people is not None:
             state["person"][mask] = self.people[subject]
@@ -454,13 +456,15 @@ class CVAEHuman(TensorDictModuleBase):
         # the window's newest row is the last completed tick: its force, velocity, gain, d2t
         latest = torch.stack((td["F_h"], td["v"], s["G_prev"], d2t), -1)
         s["G_prev"] = td["G_H"].clone()
-        s["G_seen"] = perceive(s["G_seen"], latest[:, 2], self.gain_rate)
+        seen = None  # the gain itself (the window's latest), unless it is felt with a lag
+        if self.gain_rate < 1.0:
+            seen = s["G_seen"] = perceive(s["G_seen"], latest[:, 2], self.gain_rate)
         if noise is None:
             eps = torch.randn(len(d2t), self.model.decoder.latent, generator=gen)
         else:
             eps = noise.T
         args = (s["h"][None], s["c"][None], latest, d2t, s["id"],
-                xi(d2t, self.xi_0, self.xi_lambda), eps, s.get("person"), s["G_seen"])  # fmt: skip
+                xi(d2t, self.xi_0, self.xi_lambda), eps, s.get("person"), seen)  # fmt: skip
         if self.incremental:
             F, h, c = decode(self.model, self._encode(s, latest), *args)
         else:
