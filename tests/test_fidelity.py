@@ -37,6 +37,21 @@ def test_random_policy_is_uniform_and_seeded():
     assert torch.all((counts - 0.2).abs() < 0.03)
 
 
+def test_phase_means_are_each_stretchs_mean_over_the_episodes_still_running():
+    class Eps:  # two episodes of 1.5 s and 3 s at dt = 0.5 s: a ramp of the tick's index
+        count = 2
+        lengths = (3, 6)
+
+        def trace(self, i, key):
+            return np.arange(self.lengths[i], dtype=float) * (1 if key == "F_h" else 0)
+
+    out = fidelity.phases(Eps(), dt=0.5)
+    # [0, 1) s: ticks 0-1 of both; [1, 2) s: tick 2 of the first, 2-3 of the second;
+    # [2, 4) s: ticks 4-5 of the second alone (the first is over)
+    assert out["F_h"] == pytest.approx([0.5, (2 + 2.5) / 2, 4.5])
+    assert out["G_H"] == pytest.approx([0.0, 0.0, 0.0])
+
+
 @pytest.mark.parametrize("human", ["parametric", "cvae"])
 def test_a_cart_can_start_outside_the_zone(human, human_checkpoint):
     extra = [f"human.checkpoint={human_checkpoint}"] if human == "cvae" else []
@@ -66,6 +81,13 @@ def test_the_report_runs_every_cell_and_draws_its_figure(human_checkpoint, inten
     assert cells == {(p, i, c) for p in ("training", "heldout") for i in (4, 6)
                      for c in ("ann", "random")}  # fmt: skip
     assert all(set(fidelity.FLOORS) <= set(r) for r in out["cells"])
+    for r in out["cells"]:  # where they part: each signal's mean by stretch, for both
+        for who in ("learned", "panel"):
+            assert set(r["phases"][who]) == {*fidelity.PHASE_SIGNALS, "overshoot"}
+            assert all(len(r["phases"][who][k]) == len(fidelity.PHASES)
+                       for k in fidelity.PHASE_SIGNALS)  # fmt: skip
+        G = r["phases"]["learned"]["G_H"][0]  # an adaptive gain stays in its range
+        assert float(cfg.plant.G_min) <= G <= float(cfg.plant.G_max)
     assert {(r["id"], r["start"]) for r in out["recovery"]} == {
         (i, s) for i in (4, 6) for s in fidelity.RECOVERY_STARTS}
     D = float(cfg.task.D)

@@ -37,6 +37,10 @@ RECOVERY_MIN = 0.95  # share of episodes that must park within it
 # where a recovery starts, in half zone widths from the target: just short of the zone, and
 # just past it (an overshoot)
 RECOVERY_STARTS = {"short": -1.5, "overshoot": 1.5}
+# stretches of a trial (s) whose mean gain, force and velocity the report gives beside the
+# floors: where the learned person and the panel's people part (reach, braking, parking)
+PHASES = ((0.0, 1.0), (1.0, 2.0), (2.0, 4.0))
+PHASE_SIGNALS = ("G_H", "F_h", "v")
 
 
 def _policy(cfg: DictConfig, controller: str, seed: int):
@@ -73,6 +77,23 @@ def _means(per: list[dict]) -> dict[str, float]:
     return {k: float(np.nanmean([m[k] for m in per])) for k in keys}
 
 
+def phases(eps, dt: float) -> dict:
+    """Per signal of ``PHASE_SIGNALS``, its mean over each stretch of ``PHASES`` (the mean
+    over episodes of each episode's mean there; episodes over by then do not count), and the
+    mean number of zone re-entries a trial (``overshoot`` counts them)."""
+    out: dict = {}
+    for key in PHASE_SIGNALS:
+        traces = [eps.trace(i, key) for i in range(eps.count)]
+        out[key] = [_stretch_mean(traces, int(round(a / dt)), int(round(b / dt)))
+                    for a, b in PHASES]  # fmt: skip
+    return out
+
+
+def _stretch_mean(traces: list[np.ndarray], start: int, stop: int) -> float:
+    means = [float(t[start:stop].mean()) for t in traces if len(t) > start]
+    return float(np.mean(means)) if means else float("nan")
+
+
 def compare(learned: dict[str, float], people: dict[str, float]) -> dict:
     """The learned person's means against the panel's, each floor checked."""
     row: dict = {}
@@ -100,13 +121,17 @@ def under_adaptive_gains(cfg: DictConfig, panels: dict[str, int], episodes: int,
         base = _controller_config(cfg, controller, fid)
         if base is None:
             continue
-        means = {}
+        means, stretches = {}, {}
         for who, sim_cfg in (("learned", base), ("panel", _panel_people(base, panels[name]))):
             eps = run_episodes(sim_cfg, episodes, seed=seed, policy=_policy(sim_cfg, controller,
                                                                             seed))  # fmt: skip
-            means[who] = _means(measure(sim_cfg, eps))
+            per = measure(sim_cfg, eps)
+            means[who] = _means(per)
+            stretches[who] = {**phases(eps, float(cfg.plant.dt)),
+                              "overshoot": float(np.mean([m["overshoot"] for m in per]))}
         rows.append({"panel": name, "panel_seed": panels[name], "id": fid,
-                     "controller": controller, **compare(means["learned"], means["panel"])})
+                     "controller": controller, **compare(means["learned"], means["panel"]),
+                     "phases": {"seconds": [list(p) for p in PHASES], **stretches}})
     return rows
 
 

@@ -669,6 +669,13 @@ def print_adaptive(part: dict) -> None:
         s = r["success"]
         cells.append(f"success {100 * s['gap_points']:+.0f}{'' if s['within'] else '*'}")
         print(f"  {r['panel']} ID {r['id']} {r['controller']}: " + ", ".join(cells))
+        if "phases" in r:  # where they part: force by stretch of the trial, re-entries
+            ph = r["phases"]
+            span = "/".join(f"{a:g}-{b:g}" for a, b in ph["seconds"])
+            force = {w: "/".join(f"{f:.1f}" for f in ph[w]["F_h"]) for w in ("learned", "panel")}
+            print(f"      F_h over {span} s: learned {force['learned']} N, panel "
+                  f"{force['panel']} N; zone re-entries {ph['learned']['overshoot']:.2f} vs "
+                  f"{ph['panel']['overshoot']:.2f}")  # fmt: skip
     for r in part["recovery"]:
         print(f"  recovery ID {r['id']} from {r['start']} of the zone: parks in "
               f"{r['parked']:.0%} within {RECOVERY_LIMIT:g} s")  # fmt: skip
