@@ -509,6 +509,19 @@ def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkp
                         "human.gain_tau=0.1")  # fmt: skip
 
 
+def test_the_perceived_gains_lag_keys_an_agent_only_when_set():
+    """An agent trained with the learned person keys what the person does in simulation; the
+    lag at its default (the gain itself) must leave every cached agent's key as it was."""
+    from comanip.artifacts.keys import USE, section_key
+
+    default = section_key(comanip.compose(["human=cvae"]), "human", USE)
+    assert "gain_tau" not in default
+    lagged = section_key(comanip.compose(["human=cvae", "human.gain_tau=0.1"]), "human", USE)
+    assert lagged["gain_tau"] == 0.1
+    population = section_key(comanip.compose(["human=population"]), "human", USE)
+    assert "gain_tau" not in population
+
+
 def test_decoder_cell_is_the_lstm_step_written_out():
     """What a compiled tick runs instead of ``nn.LSTM`` (which Dynamo refuses): one step of
     the same module, equal to float rounding, the state carried the same way."""

@@ -640,8 +640,9 @@ class CVAEHumanConfig:
     xi_lambda: float = field(default=0.05, metadata=USE_ONLY)
     # s, the time constant of the gain the person feels (``perceive``, docs/models.md); 0: the
     # gain of the last tick, as before. Fixed-gain trials cannot tell it (their gain is
-    # constant), so it is not fitted; with adaptive-gain trials it shapes the fit and keys it
-    gain_tau: float = field(default=0.0, metadata=USE_ONLY)
+    # constant), so it is not fitted; with adaptive-gain trials it shapes the fit and keys it.
+    # In an agent's key only when set (the agents trained before it existed stay valid)
+    gain_tau: float = field(default=0.0, metadata=USE_UNLESS_DEFAULT)
     # N, a physical bound on what the model may output
     force_limit: float = field(default=150.0, metadata=USE_ONLY)
     lr: float = 0.001
