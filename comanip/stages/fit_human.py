@@ -249,7 +249,7 @@ def fit_model(
     rollout_history = []
     if int(h.rollout_epochs) > 0:
         rollout_history = finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress,
-                                               subj)  # fmt: skip
+                                               subj, rate)  # fmt: skip
     model.eval()
     with torch.no_grad():
         v_recon, v_kl = losses(model, [seqs[i] for i in val_idx], [ids[i] for i in val_idx],
@@ -407,8 +407,9 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
 
 
 def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True,
-                         subj: dict | None = None) -> list[dict]:  # fmt: skip
-    """A few epochs of free-running training after teacher forcing (``human.rollout_*``)."""
+                         subj: dict | None = None, rate: float = 1.0) -> list[dict]:  # fmt: skip
+    """A few epochs of free-running training after teacher forcing (``human.rollout_*``);
+    ``rate``: the perceived gain's (``gain_rate``), as in teacher forcing."""
     from comanip.sim.plant import make_plant
 
     h = cfg.human
@@ -430,8 +431,7 @@ def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True,
             loss = rollout_loss(model, plant, [seqs[i] for i in idx], [ids[i] for i in idx],
                                 int(h.window), extend, float(h.rollout_force_weight),
                                 float(h.rollout_velocity_weight), _pick(subj, idx),
-                                float(store.manifest["D"]),  # the trials' D
-                                gain_rate(float(h.gain_tau), float(cfg.plant.dt)))  # fmt: skip
+                                float(store.manifest["D"]), rate)  # the trials' D  # fmt: skip
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -669,13 +669,12 @@ def print_adaptive(part: dict) -> None:
         s = r["success"]
         cells.append(f"success {100 * s['gap_points']:+.0f}{'' if s['within'] else '*'}")
         print(f"  {r['panel']} ID {r['id']} {r['controller']}: " + ", ".join(cells))
-        if "phases" in r:  # where they part: force by stretch of the trial, re-entries
-            ph = r["phases"]
-            span = "/".join(f"{a:g}-{b:g}" for a, b in ph["seconds"])
-            force = {w: "/".join(f"{f:.1f}" for f in ph[w]["F_h"]) for w in ("learned", "panel")}
-            print(f"      F_h over {span} s: learned {force['learned']} N, panel "
-                  f"{force['panel']} N; zone re-entries {ph['learned']['overshoot']:.2f} vs "
-                  f"{ph['panel']['overshoot']:.2f}")  # fmt: skip
+        ph = r["phases"]  # where they part: force by stretch of the trial, re-entries
+        span = "/".join(f"{a:g}-{b:g}" for a, b in ph["seconds"])
+        force = {w: "/".join(f"{f:.1f}" for f in ph[w]["F_h"]) for w in ("learned", "panel")}
+        print(f"      F_h over {span} s: learned {force['learned']} N, panel "
+              f"{force['panel']} N; zone re-entries {ph['learned']['overshoot']:.2f} vs "
+              f"{ph['panel']['overshoot']:.2f}")  # fmt: skip
     for r in part["recovery"]:
         print(f"  recovery ID {r['id']} from {r['start']} of the zone: parks in "
               f"{r['parked']:.0%} within {RECOVERY_LIMIT:g} s")  # fmt: skip
