@@ -366,6 +366,51 @@ def test_adaptive_gain_trials_record_the_panel_under_the_estimators_gains(small_
                                                                          strict=True))
 
 
+def test_the_gain_loop_makes_an_adaptive_trials_gains_again_from_its_motion(small_store,
+                                                                            tmp_path):
+    """Fed a recorded adaptive trial's own (v, F_h), the closed loop's estimator, schedule
+    (with the trial's recorded multipliers) and shield give back the gain the env applied,
+    tick by tick; a fixed-gain trial (no multipliers) keeps its recorded gain."""
+    from comanip.intent.estimator import IntentNet
+    from comanip.intent.estimator import fit_settings as intent_settings
+    from comanip.stages.fit_human import GainLoop, adaptive_gain_trials, held
+
+    cfg, store = small_store
+    torch.manual_seed(3)  # an estimator whose K_HII moves the gain visibly
+    net = IntentNet(cfg.intent.window, list(cfg.intent.hidden), cfg.intent.leaky_slope)
+    with torch.no_grad():
+        for w in net.weights():
+            w.mul_(4.0)
+    path = tmp_path / "intent.pt"
+    save_checkpoint(path, "intent", net.state_dict(), {"config": intent_settings(cfg)})
+    cfg = comanip.compose(["human=cvae", f"paths.cache={cfg.paths.cache}", "source.sessions=1",
+                           "human.adaptive_trials=1", f"intent.checkpoint={path}"])
+    trials = adaptive_gain_trials(cfg, store, progress=False)
+    table = torch.tensor(list(cfg.env.multipliers))
+    for t in trials:
+        m = t["multiplier"]
+        assert len(m) == len(t["channels"]) and torch.isin(m, table).all()
+        assert (m == 1.0).all() if t["controller"] == "ann" else len(set(m.tolist())) > 1
+    fixed = trials[0]["channels"].clone()
+    fixed[:, 2] = float(cfg.plant.G_max)
+    seqs = [t["channels"] for t in trials] + [fixed]
+    T = max(len(s) for s in seqs)
+    G_rec = torch.stack([torch.cat((s[:, 2], s[-1:, 2].expand(T - len(s)))) for s in seqs])
+    loop = GainLoop.of(cfg)
+    loop.start(held([t["multiplier"] for t in trials] + [None], T), G_rec)
+    made = []
+    for k in range(T):
+        made.append(loop.gain(k))
+        F = torch.stack([s[min(k, len(s) - 1), 0] for s in seqs])
+        v = torch.stack([s[min(k, len(s) - 1), 1] for s in seqs])
+        loop.observe(v, F)
+    made = torch.stack(made, 1)
+    for b, s in enumerate(seqs):
+        assert torch.allclose(made[b, : len(s)], s[:, 2], atol=1e-5), b
+    assert float((G_rec[:-1].amax(1) - G_rec[:-1].amin(1)).max()) > 0.1  # it had work to do
+    assert torch.equal(made[-1], G_rec[-1])
+
+
 @pytest.mark.parametrize("option", ["adaptive_trials", "recovery_trials"])
 def test_simulated_trials_are_refused_for_recorded_people(tmp_path, small_store, option):
     from comanip.artifacts.store import TrialStore, write_store
@@ -412,11 +457,11 @@ def test_recovery_trials_start_at_rest_outside_the_zone_and_park(small_store):
                                                                          strict=True))
 
 
-def test_rollout_replays_the_recorded_gain_tick_by_tick():
+def test_rollout_replays_the_recorded_gain_tick_by_tick(intent_checkpoint):
     """A fixed-gain trial and the same trial with its gain stepped up half way: the same
     recorded motion, so only the replayed gain can tell the losses apart."""
     from comanip.sim.plant import make_plant
-    from comanip.stages.fit_human import rollout_loss
+    from comanip.stages.fit_human import GainLoop, rollout_loss
 
     m, plant = model(), make_plant(comanip.compose([]))
     constant = trial(200)
@@ -432,6 +477,12 @@ def test_rollout_replays_the_recorded_gain_tick_by_tick():
         lagged = [float(rollout_loss(m, plant, [s], [6.0], 40, 10, 0.3, 1.0, None, D=0.4,
                                      rate=0.05)) for s in (constant, stepped)]  # fmt: skip
     assert lagged[0] == losses[0] and lagged[1] != losses[2]
+    # the gain loop keeps a trial without multipliers (a fixed-gain one) on its recorded gain
+    loop = GainLoop.of(comanip.compose([f"intent.checkpoint={intent_checkpoint}"]))
+    with torch.no_grad():
+        looped = [float(rollout_loss(m, plant, [s], [6.0], 40, 10, 0.3, 1.0, None, D=0.4,
+                                     multipliers=[None], loop=loop)) for s in (constant, stepped)]
+    assert looped == [losses[0], losses[2]]
 
 
 @pytest.mark.slow
@@ -446,6 +497,27 @@ def test_the_fit_trains_and_validates_on_the_recovery_trials_too(small_store):
     assert metrics["recovery_trials"] == 6 * 2 and metrics["adaptive_trials"] == 0
     assert metrics["train_trials"] + metrics["validation_trials"] == len(store.trials) + 12
     assert np.isfinite(metrics["rollout_history"][0]["rollout_loss"])
+
+
+@pytest.mark.slow
+def test_the_fit_makes_the_adaptive_trials_gains_again_in_its_closed_loop(small_store,
+                                                                          intent_checkpoint):
+    """``human.rollout_gain=estimator`` end to end: the closed loop runs the estimator on the
+    simulated cart (another fine-tuning than replaying the recorded gains, from the same
+    teacher-forced start)."""
+    from comanip.stages.fit_human import fit_model
+
+    cfg, store = small_store
+    base = ["human=cvae", f"paths.cache={cfg.paths.cache}", "source.sessions=1",
+            "human.adaptive_trials=1", "human.recovery_trials=0", "human.epochs=1",
+            "human.rollout_epochs=1", "human.rollout_batch=128",
+            f"intent.checkpoint={intent_checkpoint}"]  # fmt: skip
+    runs = {g: fit_model(comanip.compose([*base, f"human.rollout_gain={g}"]), store,
+                         progress=False)[1] for g in ("replay", "estimator")}  # fmt: skip
+    assert runs["estimator"]["adaptive_trials"] == 6 * 2 * 2
+    first = {g: r["rollout_history"][0]["rollout_loss"] for g, r in runs.items()}
+    assert all(np.isfinite(v) for v in first.values()) and first["estimator"] != first["replay"]
+    assert runs["estimator"]["history"] == runs["replay"]["history"]  # teacher forcing alike
 
 
 def test_rollout_starts_the_cart_where_the_trial_started():
@@ -507,6 +579,22 @@ def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkp
     assert key("human.gain_tau=0.1") == cache_path(base, "d")
     assert with_ != key("human.adaptive_trials=10", f"intent.checkpoint={intent_checkpoint}",
                         "human.gain_tau=0.1")  # fmt: skip
+    # the closed loop's gains: made again from the motion, another fit; replay keeps the key
+    assert with_ != key("human.adaptive_trials=10", f"intent.checkpoint={intent_checkpoint}",
+                        "human.rollout_gain=estimator")  # fmt: skip
+    assert with_ == key("human.adaptive_trials=10", f"intent.checkpoint={intent_checkpoint}",
+                        "human.rollout_gain=replay")  # fmt: skip
+
+
+@pytest.mark.parametrize("overrides, match", [
+    (["human.rollout_gain=estimator"], "needs human.adaptive_trials"),
+    (["human.rollout_gain=teacher", "human.adaptive_trials=2"], "one of replay, estimator"),
+])  # fmt: skip
+def test_the_closed_loops_gain_refuses_what_it_cannot_do(overrides, match):
+    from comanip.config import ConfigError
+
+    with pytest.raises(ConfigError, match=f"human.rollout_gain.*{match}"):
+        comanip.compose(["human=cvae", *overrides])
 
 
 def test_the_perceived_gains_lag_keys_an_agent_only_when_set():

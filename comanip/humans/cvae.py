@@ -43,6 +43,7 @@ from comanip.config import (
 )
 
 CHANNELS = ("F_h", "v", "G_H", "d2t")
+ROLLOUT_GAINS = ("replay", "estimator")  # an adaptive trial's gain in the closed-loop fine-tuning
 SHAPE_KEYS = (
     "window",
     "channels",
@@ -622,6 +623,10 @@ class CVAEHumanConfig:
     rollout_hold: float = 1.0  # s after a trial's end the cart must stay where it parked
     rollout_force_weight: float = 0.3  # force error vs position error in the rollout loss
     rollout_velocity_weight: float = 1.0  # velocity error (per 0.1 m/s) vs position error
+    # an adaptive trial's gain in that loop (ours, docs/models.md): replay (the recorded gain,
+    # tick by tick) or estimator (made again from the simulated cart by the estimator, the
+    # schedule with the trial's multipliers and the shield, as in the env)
+    rollout_gain: str = field(default="replay", metadata=KEY_UNLESS_DEFAULT)
     # adaptive-gain trials added to the fixed-gain data (ours, docs/models.md): each subject of
     # the store's panel this many times per ID under ANN-only and under random multipliers
     # (the estimator's gains, which layer two acts on); 0: the fixed-gain protocol alone
@@ -661,6 +666,11 @@ class CVAEHumanConfig:
         require(self.force_input_noise >= 0, "force_input_noise", "must be >= 0")
         require(self.rollout_epochs >= 0, "rollout_epochs", "must be >= 0")
         require(self.adaptive_trials >= 0, "adaptive_trials", "must be >= 0")
+        require(self.rollout_gain in ROLLOUT_GAINS, "rollout_gain",
+                f"one of {', '.join(ROLLOUT_GAINS)}, got '{self.rollout_gain}'")
+        require(self.rollout_gain == "replay" or self.adaptive_trials > 0, "rollout_gain",
+                "estimator makes the adaptive trials' gains again: needs human.adaptive_trials "
+                "> 0 (a fixed-gain trial keeps its gain)")  # fmt: skip
         require(self.recovery_trials >= 0, "recovery_trials", "must be >= 0")
         require_positive(self, "rollout_batch", "rollout_lr")
         require(self.xi_0 >= 0, "xi_0", "must be >= 0")

@@ -76,7 +76,7 @@ def fig_adaptive_fidelity(rows: list[dict], floors: dict[str, float], path: Path
     per (panel, ID, controller), one panel per metric, its floor shaded."""
     keys = list(floors)
     fig, axes = plt.subplots(1, len(keys) + 1, figsize=(3.3 * (len(keys) + 1), 3.8))
-    labels = [f"{r['panel'][:5]} ID{r['id']}\n{r['controller']}" for r in rows]
+    labels = [f"{r['panel']} ID{r['id']}\n{r['controller']}" for r in rows]
     y = np.arange(len(rows))
     for ax, k in zip(axes, keys, strict=False):
         rel = np.array([100 * r[k]["rel_error"] for r in rows])

@@ -21,7 +21,13 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from comanip.agents.policies import AnnAgentConfig, FixedAgentConfig, RandomPolicy, make_policy
+from comanip.agents.policies import (
+    AnnAgentConfig,
+    FixedAgentConfig,
+    RandomPolicy,
+    make_policy,
+    reset_inputs,
+)
 from comanip.artifacts.checkpoints import load_checkpoint, save_checkpoint
 from comanip.artifacts.store import TrialStore
 from comanip.config import CONDITIONS as FIXED
@@ -41,13 +47,16 @@ from comanip.humans.cvae import (
     step,
     whom,
 )
-from comanip.intent.estimator import NoIntentConfig, switched_on
+from comanip.intent.estimator import NoIntentConfig, make_intent, switched_on
 from comanip.progress import Progress
 from comanip.reporting.human import (
     fig_fidelity_metrics,
     fig_fidelity_profiles,
     fig_subject_spread,
 )
+from comanip.sim.plant import make_plant
+from comanip.sim.safety import make_shield
+from comanip.sim.schedule import make_schedule
 from comanip.sim.task import zone_width
 from comanip.stages.collect import panel_config
 from comanip.stages.fidelity import FLOORS, RECOVERY_LIMIT
@@ -113,15 +122,37 @@ def adaptive_gain_trials(cfg: DictConfig, store: TrialStore,
     D, out = float(cfg.task.D), []
     for n, controller in enumerate(ADAPTIVE_CONTROLLERS):
         seed = int(cfg.source.seed) + 1 + n  # not the store's own episodes
-        policy = (RandomPolicy(len(base.env.multipliers), seed) if controller == "random"
-                  else make_policy(base))  # fmt: skip
+        policy = Recorded(RandomPolicy(len(base.env.multipliers), seed) if controller == "random"
+                          else make_policy(base))  # fmt: skip
         eps = run_episodes(base, len(cells), seed=seed, batch=len(cells), policy=policy,
                            reset=reset, progress=progress, desc=f"adaptive trials ({controller})")
+        per_tick = policy.multipliers(base.env.multipliers, int(base.env.decision_ticks))
         for i, (subject, fid) in enumerate(cells):
             a = {key: eps.trace(i, key) for key in ("F_h", "v", "G_H", "x")}
+            ticks = len(a["x"])
             out.append({"subject": subject, "id": fid, "controller": controller,
-                        "channels": channels(a, D)})  # fmt: skip
+                        "channels": channels(a, D), "multiplier": per_tick[i, :ticks]})  # fmt: skip
     return out
+
+
+class Recorded:
+    """A policy that also keeps the action it picked at each decision (of a single batch)."""
+
+    def __init__(self, policy):
+        self.policy, self.actions = policy, []
+
+    def __call__(self, td):
+        td = self.policy(td)
+        self.actions.append(td["action"].reshape(-1).clone())
+        return td
+
+    def reset_inputs(self, n: int) -> dict[str, torch.Tensor]:
+        return reset_inputs(self.policy, n)
+
+    def multipliers(self, table, decision_ticks: int) -> torch.Tensor:
+        """``[episodes, ticks]``: the multiplier in force at each tick."""
+        picked = torch.tensor(list(table))[torch.stack(self.actions, 1)]
+        return picked.repeat_interleave(decision_ticks, 1)
 
 
 def _require_synthetic(store: TrialStore, option: str, how: str) -> None:
@@ -223,6 +254,7 @@ def fit_model(
     ids = {i: float(store.trials[i]["id"]) for i in fixed}
     whose = {i: store.trials[i]["subject"] for i in fixed}
     added = {}  # simulated trials beside the store's (indices after its own), by kind
+    multipliers = {}  # an adaptive trial's per-tick multipliers, for the gain loop
     for kind, make in (("adaptive_trials", adaptive_gain_trials),
                        ("recovery_trials", recovery_trials)):  # fmt: skip
         if int(h[kind]) > 0:
@@ -230,6 +262,8 @@ def fit_model(
             added[kind] = []
             for k, t in enumerate(make(cfg, store, progress), start):
                 seqs[k], ids[k], whose[k] = t["channels"], float(t["id"]), t["subject"]
+                if "multiplier" in t:
+                    multipliers[k] = t["multiplier"]
                 added[kind].append(k)
             more_train, more_val = split(added[kind], float(h.train_fraction), int(h.fit_seed))
             train_idx, val_idx = train_idx + more_train, val_idx + more_val
@@ -249,7 +283,7 @@ def fit_model(
     rollout_history = []
     if int(h.rollout_epochs) > 0:
         rollout_history = finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress,
-                                               subj, rate)  # fmt: skip
+                                               subj, rate, multipliers)  # fmt: skip
     model.eval()
     with torch.no_grad():
         v_recon, v_kl = losses(model, [seqs[i] for i in val_idx], [ids[i] for i in val_idx],
@@ -342,14 +376,62 @@ def cached_metrics(path: Path) -> dict:
 
 
 # --------------------------------------------------------------------------- closed loop
+class GainLoop:
+    """The adaptive trials' gains made again in the closed loop from the simulated cart, as
+    the env's tick makes them: the estimator reads the simulated (v, F_h), the schedule
+    integrates the trial's recorded multipliers, the shield bounds the result
+    (``human.rollout_gain=estimator``). Detached: the person learns to answer the gains its
+    own motion produces, not to steer them. A trial without multipliers (NaN: a fixed-gain
+    one) keeps its recorded gain."""
+
+    def __init__(self, estimator, schedule, shield):
+        self.estimator, self.schedule, self.shield = estimator, schedule, shield
+
+    @classmethod
+    def of(cls, cfg: DictConfig) -> GainLoop:
+        """The estimator (``intent.checkpoint``, resolved), schedule and shield of ``cfg``."""
+        estimator = make_intent(derive(cfg, intent=switched_on(cfg.intent)))
+        return cls(estimator, make_schedule(cfg), make_shield(cfg))
+
+    def start(self, multiplier: torch.Tensor, G_rec: torch.Tensor) -> None:
+        """A batch of trials at rest: ``multiplier`` and ``G_rec`` ``[B, T]``."""
+        B = multiplier.shape[0]
+        self.multiplier, self.G_rec = multiplier, G_rec
+        self.adaptive = ~multiplier[:, 0].isnan()
+        self.sim = {"intent_window": torch.zeros(B, self.estimator.window, 2),
+                    "I": torch.zeros(B), "F_sensed": torch.zeros(B), "v_sensed": torch.zeros(B)}
+        self.state = self.shield.initial_state(B)
+        self.shield.reset(self.state, torch.ones(B, dtype=torch.bool), G_rec[:, 0])
+
+    @torch.no_grad()
+    def gain(self, t: int) -> torch.Tensor:
+        """Tick ``t``'s gain, from what the loop observed up to the last tick."""
+        sim, a = self.sim, self.multiplier[:, t]
+        sim["multiplier"] = torch.nan_to_num(a, nan=1.0)
+        sim["G_fixed"] = torch.where(self.adaptive, torch.nan, self.G_rec[:, t])
+        self.estimator(sim)
+        self.schedule(sim)
+        G, _ = self.shield(self.state, sim["G_H"], sim["F_sensed"], sim["v_sensed"])
+        return torch.where(self.adaptive, G, self.G_rec[:, t])
+
+    def observe(self, v: torch.Tensor, F: torch.Tensor) -> None:
+        """The tick's cart speed and force, as the sensors pass them on (no faults)."""
+        v, F = v.detach(), F.detach()
+        self.sim["v_sensed"], self.sim["F_sensed"] = v, F
+        latest = torch.stack((v, F), -1)[:, None]
+        self.sim["intent_window"] = torch.cat((self.sim["intent_window"][:, 1:], latest), 1)
+
+
 def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: float,
                  velocity_weight: float, subjects: list[int] | None, D: float,
-                 rate: float = 1.0):  # fmt: skip
+                 rate: float = 1.0, multipliers: list | None = None,
+                 loop: GainLoop | None = None):  # fmt: skip
     """Free-running loss: the person drives the (differentiable) plant from rest (where each
     trial started: the task's ``D`` less its first d2t) under each
     trial's recorded gain (constant in a fixed-gain trial, replayed tick by tick in an
-    adaptive-gain one); the simulated cart must follow the recorded one and stay where it
-    parked.
+    adaptive-gain one; with ``loop``, an adaptive trial's gain is made again from the
+    simulated cart and its ``multipliers``, per tick, None for a fixed-gain trial); the
+    simulated cart must follow the recorded one and stay where it parked.
 
     Teacher forcing alone trains a person that never has to recover from its own errors
     (exposure bias): in closed loop it stops short of the zone and never corrects.
@@ -373,6 +455,8 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
         v_rec[b, :n] = s[:, 1]
         mask_x[b, : n + extend] = 1.0
         mask_F[b, :n] = 1.0
+    if loop is not None:
+        loop.start(held(multipliers or [None] * B, T), G_rec)
     fitts_id = torch.tensor(ids, dtype=torch.float32)
     x = D - d2t0
     state = plant.initial_state(B, x.clone())
@@ -387,13 +471,18 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
     xs, vs, Fs = [], [], []
     person = _person(model, subjects)
     seen = G_rec[:, 0]  # the perceived gain (``rate``), at rest at the trial's first
+    G_last = G_rec[:, 0]
     for t in range(T):
         d2t = D - x
+        G = G_rec[:, t] if loop is None else loop.gain(t)
         # as in the env: the window's newest row holds the last tick's gain, the plant this one's
-        latest = torch.stack((F, v, G_rec[:, max(t - 1, 0)], d2t), -1)
+        latest = torch.stack((F, v, G_last, d2t), -1)
         seen = perceive(seen, latest[:, 2], rate)
         F, win, h, c = step(model, win, h, c, latest, d2t, fitts_id, None, None, person, seen)
-        x, v, _ = plant.step(state, F, G_rec[:, t])
+        x, v, _ = plant.step(state, F, G)
+        if loop is not None:
+            loop.observe(v, F)
+        G_last = G
         xs.append(x)
         vs.append(v)
         Fs.append(F)
@@ -406,14 +495,29 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
     ).sum() / mask_F.sum()
 
 
-def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True,
-                         subj: dict | None = None, rate: float = 1.0) -> list[dict]:  # fmt: skip
-    """A few epochs of free-running training after teacher forcing (``human.rollout_*``);
-    ``rate``: the perceived gain's (``gain_rate``), as in teacher forcing."""
-    from comanip.sim.plant import make_plant
+def held(multipliers: list, T: int) -> torch.Tensor:
+    """``[B, T]`` per-tick multipliers, each trial's last held after it ends; NaN for a trial
+    without (None)."""
+    out = torch.full((len(multipliers), T), torch.nan)
+    for b, m in enumerate(multipliers):
+        if m is not None:
+            m = torch.as_tensor(m, dtype=torch.float32)
+            out[b, : len(m)] = m
+            out[b, len(m) :] = m[-1]
+    return out
 
+
+def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True,
+                         subj: dict | None = None, rate: float = 1.0,
+                         multipliers: dict | None = None) -> list[dict]:  # fmt: skip
+    """A few epochs of free-running training after teacher forcing (``human.rollout_*``);
+    ``rate``: the perceived gain's (``gain_rate``), as in teacher forcing; ``multipliers``:
+    the adaptive trials' per-tick multipliers (by trial index), which the gain loop of
+    ``human.rollout_gain=estimator`` integrates."""
     h = cfg.human
     plant = make_plant(cfg)
+    multipliers = multipliers or {}
+    loop = GainLoop.of(cfg) if str(h.rollout_gain) == "estimator" else None
     opt = torch.optim.Adam(model.parameters(), lr=float(h.rollout_lr))
     gen = torch.Generator().manual_seed(int(h.fit_seed) + 7)
     extend = int(round(float(h.rollout_hold) / float(cfg.plant.dt)))
@@ -431,7 +535,8 @@ def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True,
             loss = rollout_loss(model, plant, [seqs[i] for i in idx], [ids[i] for i in idx],
                                 int(h.window), extend, float(h.rollout_force_weight),
                                 float(h.rollout_velocity_weight), _pick(subj, idx),
-                                float(store.manifest["D"]), rate)  # the trials' D  # fmt: skip
+                                float(store.manifest["D"]), rate,  # the trials' D
+                                [multipliers.get(i) for i in idx], loop)  # fmt: skip
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
