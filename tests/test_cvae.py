@@ -499,6 +499,38 @@ def test_the_fit_trains_and_validates_on_the_recovery_trials_too(small_store):
     assert np.isfinite(metrics["rollout_history"][0]["rollout_loss"])
 
 
+def test_the_roughness_gap_is_zero_on_the_records_force_and_grows_as_it_smooths():
+    """The closed loop's roughness term: nothing for the recorded force itself, more the
+    smoother the simulated one; ticks after a trial (mask 0) do not count; added to the
+    rollout loss only with a weight."""
+    from comanip.sim.plant import make_plant
+    from comanip.stages.fit_human import rollout_loss, roughness_gap
+
+    s = trial(300)
+    F = torch.stack((s[:, 0], trial(300, seed=2)[:, 0]))
+    mask = torch.ones_like(F)
+    mask[1, 250:] = 0.0
+    assert float(roughness_gap(F, F, mask)) == 0.0
+    padded = F.clone()
+    padded[1, 251:] = 1e3  # after its end: not counted
+    assert float(roughness_gap(padded, F, mask)) == pytest.approx(0.0, abs=1e-10)
+
+    def smoothed(k: int) -> torch.Tensor:
+        return torch.nn.functional.avg_pool1d(F[:, None], k, 1, k // 2, count_include_pad=False)[
+            :, 0, : F.shape[1]]  # fmt: skip
+
+    gaps = [float(roughness_gap(smoothed(k), F, mask)) for k in (3, 9, 27)]
+    assert 0 < gaps[0] < gaps[1] < gaps[2]
+    m, plant = model(), make_plant(comanip.compose([]))
+    with torch.no_grad():
+        plain = float(rollout_loss(m, plant, [s], [6.0], 40, 10, 0.3, 1.0, None, D=0.4))
+        off = float(rollout_loss(m, plant, [s], [6.0], 40, 10, 0.3, 1.0, None, D=0.4,
+                                 roughness_weight=0.0))  # fmt: skip
+        on = float(rollout_loss(m, plant, [s], [6.0], 40, 10, 0.3, 1.0, None, D=0.4,
+                                roughness_weight=1.0))  # fmt: skip
+    assert off == plain and on > plain
+
+
 @pytest.mark.slow
 def test_the_fit_makes_the_adaptive_trials_gains_again_in_its_closed_loop(small_store,
                                                                           intent_checkpoint):
@@ -584,6 +616,9 @@ def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkp
                         "human.rollout_gain=estimator")  # fmt: skip
     assert with_ == key("human.adaptive_trials=10", f"intent.checkpoint={intent_checkpoint}",
                         "human.rollout_gain=replay")  # fmt: skip
+    # the roughness term: another fit when on; off (the default) keeps every key
+    assert key("human.rollout_roughness_weight=0") == cache_path(base, "d")
+    assert key("human.rollout_roughness_weight=1") != cache_path(base, "d")
 
 
 @pytest.mark.parametrize("overrides, match", [

@@ -627,6 +627,9 @@ class CVAEHumanConfig:
     # tick by tick) or estimator (made again from the simulated cart by the estimator, the
     # schedule with the trial's multipliers and the shield, as in the env)
     rollout_gain: str = field(default="replay", metadata=KEY_UNLESS_DEFAULT)
+    # the force's tick-to-tick RMS change against the record's (ours, docs/models.md): the
+    # regression loss alone makes the person smoother than the data; 0: off, as before
+    rollout_roughness_weight: float = field(default=0.0, metadata=KEY_UNLESS_DEFAULT)
     # adaptive-gain trials added to the fixed-gain data (ours, docs/models.md): each subject of
     # the store's panel this many times per ID under ANN-only and under random multipliers
     # (the estimator's gains, which layer two acts on); 0: the fixed-gain protocol alone
@@ -672,6 +675,7 @@ class CVAEHumanConfig:
                 "estimator makes the adaptive trials' gains again: needs human.adaptive_trials "
                 "> 0 (a fixed-gain trial keeps its gain)")  # fmt: skip
         require(self.recovery_trials >= 0, "recovery_trials", "must be >= 0")
+        require(self.rollout_roughness_weight >= 0, "rollout_roughness_weight", "must be >= 0")
         require_positive(self, "rollout_batch", "rollout_lr")
         require(self.xi_0 >= 0, "xi_0", "must be >= 0")
         require(self.gain_tau >= 0, "gain_tau", "must be >= 0 (s; 0: the gain itself)")

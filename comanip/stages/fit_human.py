@@ -425,13 +425,15 @@ class GainLoop:
 def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: float,
                  velocity_weight: float, subjects: list[int] | None, D: float,
                  rate: float = 1.0, multipliers: list | None = None,
-                 loop: GainLoop | None = None):  # fmt: skip
+                 loop: GainLoop | None = None, roughness_weight: float = 0.0):  # fmt: skip
     """Free-running loss: the person drives the (differentiable) plant from rest (where each
     trial started: the task's ``D`` less its first d2t) under each
     trial's recorded gain (constant in a fixed-gain trial, replayed tick by tick in an
     adaptive-gain one; with ``loop``, an adaptive trial's gain is made again from the
     simulated cart and its ``multipliers``, per tick, None for a fixed-gain trial); the
-    simulated cart must follow the recorded one and stay where it parked.
+    simulated cart must follow the recorded one and stay where it parked; with
+    ``roughness_weight``, its force must also change from tick to tick as much as the
+    recorded one (:func:`roughness_gap`).
 
     Teacher forcing alone trains a person that never has to recover from its own errors
     (exposure bias): in closed loop it stops short of the zone and never corrects.
@@ -490,9 +492,27 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
     ex = ((xs - x_rec) / 0.01) ** 2  # in centimetres
     ev = ((vs - v_rec) / 0.1) ** 2  # a slow creep is cheap in position, not in velocity
     eF = ((Fs - F_rec) / model.std[0]) ** 2
-    return ((ex + velocity_weight * ev) * mask_x).sum() / mask_x.sum() + force_weight * (
+    loss = ((ex + velocity_weight * ev) * mask_x).sum() / mask_x.sum() + force_weight * (
         eF * mask_F
     ).sum() / mask_F.sum()
+    if roughness_weight > 0:
+        loss = loss + roughness_weight * roughness_gap(Fs, F_rec, mask_F)
+    return loss
+
+
+def roughness_gap(F_sim: torch.Tensor, F_rec: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean over trials of the squared gap between the simulated and the recorded force's
+    tick-to-tick RMS change, relative to the recorded mean: a regression loss on the force
+    alone trains a person smoother than the data (its jerk too low); this asks for the data's
+    roughness without asking for its tick-by-tick noise."""
+    both = mask[:, 1:] * mask[:, :-1]
+
+    def rms_change(F: torch.Tensor) -> torch.Tensor:
+        d = F[:, 1:] - F[:, :-1]
+        return torch.sqrt((d**2 * both).sum(1) / both.sum(1).clamp_min(1.0) + 1e-8)
+
+    r_sim, r_rec = rms_change(F_sim), rms_change(F_rec)
+    return (((r_sim - r_rec) / r_rec.mean()) ** 2).mean()
 
 
 def held(multipliers: list, T: int) -> torch.Tensor:
@@ -536,7 +556,8 @@ def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True,
                                 int(h.window), extend, float(h.rollout_force_weight),
                                 float(h.rollout_velocity_weight), _pick(subj, idx),
                                 float(store.manifest["D"]), rate,  # the trials' D
-                                [multipliers.get(i) for i in idx], loop)  # fmt: skip
+                                [multipliers.get(i) for i in idx], loop,
+                                float(h.rollout_roughness_weight))  # fmt: skip
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
