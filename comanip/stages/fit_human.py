@@ -44,6 +44,7 @@ from comanip.humans.cvae import (
     kl_divergence,
     load_cvae,
     perceive,
+    push,
     step,
     whom,
 )
@@ -418,8 +419,7 @@ class GainLoop:
         """The tick's cart speed and force, as the sensors pass them on (no faults)."""
         v, F = v.detach(), F.detach()
         self.sim["v_sensed"], self.sim["F_sensed"] = v, F
-        latest = torch.stack((v, F), -1)[:, None]
-        self.sim["intent_window"] = torch.cat((self.sim["intent_window"][:, 1:], latest), 1)
+        self.sim["intent_window"] = push(self.sim["intent_window"], torch.stack((v, F), -1))
 
 
 def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: float,
