@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -47,6 +48,7 @@ class Started:
     def __init__(self, folder: Path, pid: int, merged: bool):
         self.folder, self.pid, self.merged = folder, pid, merged
         self.returncode: int | None = None
+        self.output: tuple[str, str] | None = None
 
     def poll(self) -> int | None:
         rc = self.folder / "rc"
@@ -64,10 +66,13 @@ class Started:
         return self.returncode
 
     def communicate(self, timeout: float | None = None) -> tuple[str, str]:
-        self.wait(timeout)
-        out = (self.folder / "stdout").read_text(errors="replace")
-        err = "" if self.merged else (self.folder / "stderr").read_text(errors="replace")
-        return out, err
+        if self.output is None:  # read once, then drop the folder: 150 commands a session
+            self.wait(timeout)
+            out = (self.folder / "stdout").read_text(errors="replace")
+            err = "" if self.merged else (self.folder / "stderr").read_text(errors="replace")
+            shutil.rmtree(self.folder, ignore_errors=True)
+            self.output = (out, err)
+        return self.output
 
 
 class Zygote:

@@ -18,3 +18,11 @@ def test_a_forked_command_has_its_own_folder_environment_and_status(tmp_path):
                      "raise SystemExit(3)\n")  # fmt: skip
     out = forked.run(["probe", "x", "-m"], cwd=tmp_path, env=env)
     assert out.returncode == 3 and out.stdout.strip() == "seen ['x', '-m']", out.stderr
+
+
+def test_a_forked_command_leaves_no_folder_behind_once_read(tmp_path):
+    proc = forked.start(["json.tool", "nowhere.json"], cwd=tmp_path)
+    first = proc.communicate(timeout=60)
+    assert "nowhere.json" in first[1] and proc.communicate() == first  # read twice, same output
+    if forked.forking():  # the zygote's per-command folder of output files is gone
+        assert not proc.folder.exists()
