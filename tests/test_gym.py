@@ -1,4 +1,5 @@
-"""The Gymnasium adapter passes the checker and trains a few hundred SB3 DQN steps."""
+"""The Gymnasium adapter passes the checker, its actions act and its episodes repeat by seed
+(SB3 trains on it in test_recipes)."""
 
 from __future__ import annotations
 

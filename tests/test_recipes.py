@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ast
 import importlib.util
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -38,7 +39,10 @@ def test_torchrl_recipe_trains(capsys, intent_checkpoint):
     assert "decisions, mean return" in capsys.readouterr().out
 
 
-def test_sb3_recipe_trains(intent_checkpoint):
+def test_sb3_recipe_trains(intent_checkpoint, tmp_path, monkeypatch):
     pytest.importorskip("stable_baselines3")
+    (tmp_path / "tmp").mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))  # where SB3 puts its logs
     out = load("sb3_dqn").main(["--steps", "100", "id=4", f"intent.checkpoint={intent_checkpoint}"])
     assert out["return"] < 0 and isinstance(out["parked"], bool)
+    assert not list((tmp_path / "tmp").iterdir())  # the recipe leaves nothing behind

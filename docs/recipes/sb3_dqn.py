@@ -14,6 +14,7 @@ import argparse
 
 import gymnasium
 from stable_baselines3 import DQN
+from stable_baselines3.common.logger import Logger
 
 import comanip.gym  # noqa: F401  (registers comanip/CoManip-v0)
 
@@ -26,6 +27,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     env = gymnasium.make("comanip/CoManip-v0", overrides=args.overrides)
     model = DQN("MlpPolicy", env, learning_starts=min(1000, args.steps // 2), seed=0, verbose=0)
+    model.set_logger(Logger(folder=None, output_formats=[]))  # else an empty /tmp/SB3-* a run
     model.learn(total_timesteps=args.steps)
 
     obs, _ = env.reset(seed=1)
