@@ -244,9 +244,13 @@ class FidelityConfig:
     # a trained agent to check the person under too: a checkpoint path ({id} is filled in),
     # or none
     agent: str = field(default="none", metadata=NOT_IN_KEY)
+    # how far apart two panels of the synthetic people are in their between-subject spread:
+    # this many more panels (panel.seed + 1000, + 1001, ...), each collected into the cache
+    reference_panels: int = field(default=0, metadata=NOT_IN_KEY)
 
     def validate(self) -> None:
         require(self.episodes >= 2, "episodes", "must be >= 2")
+        require(self.reference_panels >= 0, "reference_panels", "must be >= 0")
         require(self.adaptive_episodes >= 2, "adaptive_episodes", "must be >= 2")
         require(self.recovery_episodes >= 1, "recovery_episodes", "must be >= 1")
 

@@ -20,7 +20,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     fidelity report against the training panel and the held-out people."""
     from comanip.config import derive
     from comanip.intent.estimator import switched_on
-    from comanip.stages.fit_human import heldout_config, with_cvae
+    from comanip.stages.fit_human import heldout_config, reference_configs, with_cvae
     from comanip.stages.fit_human import run as report
     from comanip.stages.resolve import prepare
 
@@ -29,7 +29,9 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
                   store=True)  # fmt: skip
     # the held-out people's own trials; the same estimator, scalers and person as resolved here
     held = prepare(heldout_config(cfg), skip=("human", "agent"), store=True)
-    return report(cfg, run_dir, held)
+    # more panels of the synthetic people (fidelity.reference_panels): their stores only
+    others = [prepare(c, skip=("human", "agent"), store=True) for c in reference_configs(cfg)]
+    return report(cfg, run_dir, held, others)
 
 
 @hydra.main(config_path=CONF_PATH, config_name="config", version_base="1.3")

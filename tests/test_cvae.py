@@ -239,7 +239,7 @@ def test_fit_human_command_on_a_small_store(tmp_path):
         "human=cvae", f"paths.cache={tmp_path / 'cache'}", "source.sessions=1",
         "human.epochs=2", "human.rollout_epochs=1", "human.rollout_batch=36",
         "human.recovery_trials=1", "fidelity.episodes=4", "fidelity.adaptive_episodes=2",
-        "fidelity.recovery_episodes=2", "intent.epochs=2",
+        "fidelity.recovery_episodes=2", "intent.epochs=2", "fidelity.reference_panels=2",
     ])  # fmt: skip
     report = fit_human(cfg, tmp_path)
     metrics = json.loads((tmp_path / "human_metrics.json").read_text())
@@ -262,6 +262,11 @@ def test_fit_human_command_on_a_small_store(tmp_path):
             assert f"{k}_sim" in c and f"{k}_data" in c and f"{k}_within_20pct" in c
     assert saved["heldout_people"]["panel_seed"] == cfg.panel.seed + 100
     assert "F_ave_sd_sim" in saved["fidelity"]["diversity"]
+    ref = saved["subjects_reference"]  # the panels' spreads against each other
+    assert ref["panels"] == [0, 100, 1000, 1001] and ref["of"] == 18
+    assert 0 <= ref["pairwise_range"][0] <= ref["pairwise_mean"] <= ref["pairwise_range"][1] <= 18
+    for part in ("fidelity", "heldout_people"):
+        assert all(len(r["F_ave_between_range_sim"]) == 2 for r in saved[part]["subjects"])
     adaptive = saved["adaptive_gains"]  # under the estimator's gains, against the panels
     assert len(adaptive["cells"]) == 8 and len(adaptive["recovery"]) == 4
     for fig in ("fig_fidelity_profiles.png", "fig_fidelity_metrics.png",

@@ -125,3 +125,59 @@ def test_a_fit_learns_a_vector_per_subject_and_reports_the_spread(tmp_path):
     assert len(rows) == 6 and all(r["people_sim"] == 4 for r in rows)
     for k in COMPARED:
         assert all(f"{k}_between_sd_sim" in r and f"{k}_within_ok" in r for r in rows)
+        for r in rows:  # four people: too few to draw panels of six from
+            assert r[f"{k}_between_plausible"] is False
+            assert all(v != v for v in r[f"{k}_between_range_sim"])
+
+
+def _people_rows(means, trials: int, rng) -> list[dict]:
+    """Rows of ``trials`` values per person around each person's mean (sd 0.1)."""
+    return [{"subject": p, "F_ave": float(m + 0.1 * rng.standard_normal())}
+            for p, m in enumerate(means) for _ in range(trials)]  # fmt: skip
+
+
+def test_the_panel_range_holds_six_of_the_same_people_about_95_percent_of_the_time():
+    import numpy as np
+
+    from comanip.stages.fit_human import _spread, panel_range
+
+    rng = np.random.default_rng(0)
+    people = _people_rows(rng.standard_normal(60), 20, rng)  # a population of sd 1
+    lo, hi = panel_range(people, "F_ave", list(range(60)), 6, seed=0)
+    assert 0.2 < lo < 0.9 < 1.1 < hi < 2.0  # six means' sd scatters widely around 1
+    inside = []
+    for _ in range(300):  # panels of six drawn from the same population
+        panel = _people_rows(rng.standard_normal(6), 20, rng)
+        inside.append(lo <= _spread(panel, "F_ave", list(range(6)))[0] <= hi)
+    assert 0.88 <= np.mean(inside) <= 0.99, np.mean(inside)
+    wide = _people_rows(3.0 * rng.standard_normal(6), 20, rng)  # people three times as spread
+    assert not lo <= _spread(wide, "F_ave", list(range(6)))[0] <= hi
+    assert all(np.isnan(panel_range(people, "F_ave", list(range(6)), 6, seed=0)))  # too few
+
+
+def test_the_spread_reference_counts_pairs_of_panels_within_the_band():
+    from comanip.stages.fit_human import spread_reference
+
+    spreads = {0: {"a": 1.0, "b": 1.0}, 100: {"a": 1.2, "b": 2.0}, 1000: {"a": 1.0, "b": 1.5}}
+    ref = spread_reference({k: spreads[k] for k in (0, 100)}, 0, 100)
+    assert ref == {"band": 0.3, "of": 2, "training_vs_heldout": 1}  # a within, b not
+    ref = spread_reference(spreads, 0, 100)
+    # ordered pairs, relative to the second: a within in all six; b only for 1000 against 100
+    # (1.5 / 2 = 0.75), not for 100 against 1000 (2 / 1.5 = 1.33): the band is one-sided
+    assert ref["panels"] == [0, 100, 1000] and ref["pairwise_range"] == [1, 2]
+    assert ref["pairwise_mean"] == pytest.approx(7 / 6)
+
+
+def test_reference_panels_are_synthetic_panels_clear_of_the_other_offsets():
+    from comanip.stages.fit_human import reference_configs
+
+    cfg = comanip.compose(["fidelity.reference_panels=3"])
+    seeds = [int(c.panel.seed) for c in reference_configs(cfg)]
+    assert seeds == [1000, 1001, 1002] and all(c.data.store == "auto"
+                                               for c in reference_configs(cfg))  # fmt: skip
+    assert reference_configs(comanip.compose([])) == []
+    with pytest.raises(ConfigError, match="fidelity.reference_panels"):
+        reference_configs(comanip.compose(["fidelity.reference_panels=2", "source=csv",
+                                           "source.path=trials.csv"]))  # fmt: skip
+    with pytest.raises(ConfigError, match="reference_panels"):
+        comanip.prepare(comanip.compose(["fidelity.reference_panels=-1"]))

@@ -53,15 +53,20 @@ def fig_fidelity_metrics(rows: list[dict], keys: tuple[str, ...], path: Path) ->
 
 def fig_subject_spread(rows: list[dict], keys: tuple[str, ...], band: float, path: Path) -> Path:
     """Per fixed-gain cell, the sd over people of their means: the panel's subjects against
-    the learned person's people, with the +-band around the panel's."""
+    the learned person's people, with the +-band around the panel's and, on the people's, the
+    95 % range a panel of as many of them would show."""
     fig, axes = plt.subplots(1, len(keys), figsize=(3.2 * len(keys), 3.4))
     labels = [f"{r['condition']}\nID{r['id']}" for r in rows]
     x = np.arange(len(rows))
     for ax, k in zip(axes, keys, strict=True):
         data = np.array([r[f"{k}_between_sd_data"] for r in rows])
         ax.bar(x - 0.2, data, 0.4, label="panel's subjects", color="0.6")
-        ax.bar(x + 0.2, [r[f"{k}_between_sd_sim"] for r in rows], 0.4,
-               label=f"C-VAE's people ({rows[0]['people_sim']})", color="tab:blue")  # fmt: skip
+        sim = np.array([r[f"{k}_between_sd_sim"] for r in rows])
+        ax.bar(x + 0.2, sim, 0.4, label=f"C-VAE's people ({rows[0]['people_sim']})",
+               color="tab:blue")  # fmt: skip
+        lo, hi = np.array([r[f"{k}_between_range_sim"] for r in rows], dtype=float).T
+        ax.errorbar(x + 0.2, sim, yerr=[sim - lo, hi - sim], fmt="none", ecolor="tab:orange",
+                    capsize=3, label=f"panels of {rows[0]['subjects_data']}: 95 %")  # fmt: skip
         ax.errorbar(x - 0.2, data, yerr=band * data, fmt="none", ecolor="k", capsize=3,
                     label=f"+-{band:.0%}")  # fmt: skip
         ax.set_xticks(x, labels, fontsize=7)

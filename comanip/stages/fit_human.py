@@ -70,6 +70,7 @@ ALSO = ("v_ave", "jerk", "success")
 # subject identity: per cell, the sd over people of their means within 30 % of the panel's;
 # one person's trial-to-trial sd within a factor 3 of a subject's (the diversity floor)
 BETWEEN_BAND, WITHIN_FACTOR = 0.30, 3.0
+PANEL_DRAWS = 2000  # panels drawn from the learned person's people for ``panel_range``
 
 
 # --------------------------------------------------------------------------- data
@@ -674,15 +675,36 @@ def diversity(cfg: DictConfig, checkpoint: Path, store: TrialStore, episodes: in
     return out
 
 
-def _spread(rows: list[dict], key: str, people: list[int]) -> tuple[float, float]:
-    """(sd over people of their means, mean over people of their sd) of ``key``."""
+def _groups(rows: list[dict], key: str, people: list[int]) -> list[np.ndarray]:
+    """Each person's values of ``key`` (NaN dropped), people with at least two."""
     groups = [np.array([r[key] for r in rows if r["subject"] == p], dtype=float) for p in people]
     groups = [g[~np.isnan(g)] for g in groups]
-    groups = [g for g in groups if g.size > 1]
+    return [g for g in groups if g.size > 1]
+
+
+def _spread(rows: list[dict], key: str, people: list[int]) -> tuple[float, float]:
+    """(sd over people of their means, mean over people of their sd) of ``key``."""
+    groups = _groups(rows, key, people)
     if len(groups) < 2:
         return float("nan"), float("nan")
     means = [g.mean() for g in groups]
     return float(np.std(means, ddof=1)), float(np.mean([g.std(ddof=1) for g in groups]))
+
+
+def panel_range(rows: list[dict], key: str, people: list[int], size: int,
+                seed: int) -> tuple[float, float]:  # fmt: skip
+    """The central 95 % of the sd of ``size`` people's means, the people drawn without
+    replacement from ``people``: the spread a panel of that many of these people would show.
+    A panel of six is a noisy sample of its population's spread (the sd of six means has a
+    relative sd of ~30 %), so this, not a fixed band, says whether the panel could be six of
+    them. NaN with no more people than ``size``."""
+    means = np.array([g.mean() for g in _groups(rows, key, people)])
+    if means.size <= size:
+        return float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+    sds = [np.std(rng.choice(means, size, replace=False), ddof=1) for _ in range(PANEL_DRAWS)]
+    lo, hi = np.quantile(sds, [0.025, 0.975])
+    return float(lo), float(hi)
 
 
 def subject_spread(cfg: DictConfig, checkpoint: Path, store: TrialStore,
@@ -711,6 +733,9 @@ def subject_spread(cfg: DictConfig, checkpoint: Path, store: TrialStore,
             row.update({f"{k}_between_sd_sim": b_sim, f"{k}_between_sd_data": b_data,
                         f"{k}_within_sd_sim": w_sim, f"{k}_within_sd_data": w_data})  # fmt: skip
             row[f"{k}_between_ok"] = bool(abs(b_sim / b_data - 1.0) <= BETWEEN_BAND)
+            lo, hi = panel_range(per, k, list(range(n_people)), len(subjects), int(cfg.seed))
+            row[f"{k}_between_range_sim"] = [lo, hi]
+            row[f"{k}_between_plausible"] = bool(lo <= b_data <= hi)
             row[f"{k}_within_ok"] = bool(1 / WITHIN_FACTOR <= w_sim / w_data <= WITHIN_FACTOR)
         rows.append(row)
     return rows
@@ -734,9 +759,53 @@ def data_profiles(store: TrialStore) -> dict[tuple[str, int], list[dict]]:
 
 
 # --------------------------------------------------------------------------- the command
-def run(cfg: DictConfig, run_dir: Path, held_cfg: DictConfig) -> dict:
+def reference_configs(cfg: DictConfig) -> list[DictConfig]:
+    """``fidelity.reference_panels`` more panels of the synthetic people, each with its store
+    to collect (``data.store=auto``): seeds ``panel.seed + 1000 + i``, clear of the held-out
+    and validation offsets."""
+    n = int(cfg.fidelity.reference_panels)
+    if n and cfg.source.kind != "synthetic":
+        raise ConfigError("fidelity.reference_panels", f"{n} compares panels of the synthetic "
+                          f"people; source={cfg.source.kind} has one set of people")  # fmt: skip
+    base = int(cfg.panel.seed) + 1000
+    return [OmegaConf.merge(cfg, {"panel": {"seed": base + i}, "data": {"store": "auto"}})
+            for i in range(n)]  # fmt: skip
+
+
+def panel_spreads(cfg: DictConfig, store: TrialStore) -> dict[str, float]:
+    """The sd over a panel's subjects of their means, per fixed-gain cell and measure."""
+    out = {}
+    for (gain, fid), data in data_cells(cfg, store).items():
+        subjects = sorted({t["subject"] for t in data})
+        for k in COMPARED:
+            out[f"G_{gain} ID {fid} {k}"] = _spread(data, k, subjects)[0]
+    return out
+
+
+def within_band(a: dict[str, float], b: dict[str, float]) -> int:
+    """How many (cell, measure) spreads of ``a`` are within BETWEEN_BAND of ``b``'s."""
+    return sum(abs(a[k] / b[k] - 1.0) <= BETWEEN_BAND for k in b)
+
+
+def spread_reference(spreads: dict[int, dict[str, float]], training: int, held: int) -> dict:
+    """What the between-subject floor asks of panels of the synthetic people themselves: how
+    many (cell, measure) spreads of one panel are within the band of another's, for the
+    training panel against the held-out one and, over the reference panels, for every
+    ordered pair of panels."""
+    out = {"band": BETWEEN_BAND, "of": len(spreads[training]),
+           "training_vs_heldout": within_band(spreads[training], spreads[held])}
+    if len(spreads) > 2:
+        pairs = [within_band(spreads[a], spreads[b]) for a in spreads for b in spreads if a != b]
+        out.update({"panels": sorted(spreads), "pairwise_mean": float(np.mean(pairs)),
+                    "pairwise_range": [int(min(pairs)), int(max(pairs))]})  # fmt: skip
+    return out
+
+
+def run(cfg: DictConfig, run_dir: Path, held_cfg: DictConfig,
+        reference: list[DictConfig] = ()) -> dict:  # fmt: skip
     """The report on the prepared config's person (``human.checkpoint`` a path) against its
-    store and against the held-out people's (``held_cfg``, prepared too)."""
+    store and against the held-out people's (``held_cfg``, prepared too); ``reference``: more
+    prepared panels, for how far apart panels' spreads are (``spread_reference``)."""
     validate(cfg)
     seed_everything(int(cfg.seed))
     run_dir = Path(run_dir)
@@ -756,6 +825,9 @@ def run(cfg: DictConfig, run_dir: Path, held_cfg: DictConfig) -> dict:
     report["heldout_people"] = {"panel_seed": held, **fidelity_report(
         held_cfg, cached, TrialStore.load(held_cfg.data.store), run_dir / "heldout",
         episodes)}  # fmt: skip
+    spreads = {int(c.panel.seed): panel_spreads(c, TrialStore.load(c.data.store))
+               for c in (cfg, held_cfg, *reference)}  # fmt: skip
+    report["subjects_reference"] = spread_reference(spreads, int(cfg.panel.seed), held)
     report["adaptive_gains"] = adaptive_report(cfg, run_dir)
     write_json(run_dir / "fidelity.json", report)
     for name, part in (("training panel", report["fidelity"]),
@@ -771,16 +843,30 @@ def run(cfg: DictConfig, run_dir: Path, held_cfg: DictConfig) -> dict:
                 )
             )
         print_subjects(part["subjects"])
+    print_reference(report["subjects_reference"])
     print_adaptive(report["adaptive_gains"])
     return report
 
 
+def print_reference(ref: dict) -> None:
+    line = (f"panels of the synthetic people against each other: the training panel's "
+            f"between-subject sd within {ref['band']:.0%} of the held-out panel's in "
+            f"{ref['training_vs_heldout']} of {ref['of']} (cell, measure) pairs")  # fmt: skip
+    if "pairwise_mean" in ref:
+        lo, hi = ref["pairwise_range"]
+        line += (f"; over {len(ref['panels'])} panels, one within {ref['band']:.0%} of another "
+                 f"in {ref['pairwise_mean']:.1f} on average ({lo}-{hi})")  # fmt: skip
+    print(line)
+
+
 def print_subjects(rows: list[dict]) -> None:
-    print("  between-person sd of the means, simulated vs the panel's (* outside 30 %); "
-          "within-person sd ratio (* outside a factor 3):")  # fmt: skip
+    print("  between-person sd of the means, simulated vs the panel's (* outside 30 %; "
+          "~ outside the 95 % range of six of the simulated people's); within-person sd "
+          "ratio (* outside a factor 3):")  # fmt: skip
     for r in rows:
         cells = [f"{k} {r[f'{k}_between_sd_sim']:.3g} vs {r[f'{k}_between_sd_data']:.3g}"
-                 f"{'' if r[f'{k}_between_ok'] else '*'} "
+                 f"{'' if r[f'{k}_between_ok'] else '*'}"
+                 f"{'' if r[f'{k}_between_plausible'] else '~'} "
                  f"(x{r[f'{k}_within_sd_sim'] / r[f'{k}_within_sd_data']:.2f}"
                  f"{'' if r[f'{k}_within_ok'] else '*'})" for k in COMPARED]  # fmt: skip
         who = f"G_{r['condition']} ID {r['id']} ({r['people_sim']} people)"
