@@ -25,6 +25,10 @@ def test_compare_checks_each_floor():
     assert row["success"]["gap_points"] == pytest.approx(-0.04) and not row["success"]["within"]
     assert not row["all_within"]
     assert fidelity.compare(panel, panel)["all_within"]
+    # 97 of 100 episodes against 100 of 100 is 3 points, at the floor (not 3.0000000000000027)
+    at_floor = fidelity.compare({**panel, "success": 0.97}, {**panel, "success": 1.0})
+    assert at_floor["success"]["within"] and at_floor["all_within"]
+    assert not fidelity.compare({**panel, "success": 0.96}, {**panel, "success": 1.0})["all_within"]
 
 
 def test_random_policy_is_uniform_and_seeded():

@@ -32,6 +32,7 @@ CONTROLLERS = ("ann", "random", "ddqn")
 # relative floors of the learned person's means against the panel's, and success in points
 FLOORS = {"F_ave": 0.20, "completion_time": 0.20, "effort": 0.20, "jerk": 0.40}
 SUCCESS_POINTS = 0.03
+ROUNDING = 1e-9  # shares of episodes are compared to their floors up to float rounding
 RECOVERY_LIMIT = 5.0  # s from the start until parked (the hold included)
 RECOVERY_MIN = 0.95  # share of episodes that must park within it
 # where a recovery starts, in half zone widths from the target: just short of the zone, and
@@ -103,7 +104,8 @@ def compare(learned: dict[str, float], people: dict[str, float]) -> dict:
                   "within": bool(abs(rel) <= floor)}  # fmt: skip
     gap = learned["success"] - people["success"]
     row["success"] = {"learned": learned["success"], "panel": people["success"],
-                      "gap_points": gap, "within": bool(abs(gap) <= SUCCESS_POINTS)}  # fmt: skip
+                      "gap_points": gap,  # 0.97 - 1.0 is 3.0000000000000027 points: within
+                      "within": bool(abs(gap) <= SUCCESS_POINTS + ROUNDING)}  # fmt: skip
     row["all_within"] = all(v["within"] for v in row.values() if isinstance(v, dict))
     return row
 
@@ -150,7 +152,7 @@ def recovery(cfg: DictConfig, episodes: int) -> list[dict]:
             per = measure(base, eps)
             parked = float(np.mean([m["success"] for m in per]))
             rows.append({"id": fid, "start": name, "x0": x0, "parked": parked,
-                         "within": bool(parked >= RECOVERY_MIN)})  # fmt: skip
+                         "within": bool(parked >= RECOVERY_MIN - ROUNDING)})  # fmt: skip
     return rows
 
 
