@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 
 import pytest
@@ -18,6 +19,7 @@ components.load()  # the schemas beside their classes, registered before any tes
 # the user's own cache (a test run's time and results must not depend on what is there)
 # (pytest-xdist workers inherit the first process' choice, so they build each artifact once,
 # under the resolver's lock, and share it)
+OWN_CACHE = "COMANIP_TEST_RUN_CACHE" not in os.environ  # made here: removed at the end
 os.environ.setdefault("COMANIP_TEST_RUN_CACHE", tempfile.mkdtemp(prefix="comanip-test-cache-"))
 os.environ["COMANIP_CACHE"] = os.environ["COMANIP_TEST_RUN_CACHE"]
 
@@ -62,8 +64,8 @@ def human_checkpoint(tmp_path_factory):
 
     cfg = comanip.compose(["human=cvae"])
     path = tmp_path_factory.mktemp("ckpt") / "human.pt"
-    save_checkpoint(path, "human", build(fit_settings(cfg)).state_dict(),
-                    {"config": fit_settings(cfg)})  # fmt: skip
+    save_checkpoint(path, "human", build(fit_settings(cfg), n_subjects=6).state_dict(),
+                    {"config": fit_settings(cfg), "subjects": list(range(6))})  # fmt: skip
     return path
 
 
@@ -71,3 +73,5 @@ def pytest_sessionfinish(session, exitstatus):
     import forked
 
     forked.close()
+    if OWN_CACHE:  # ~80 MB a run; a cache given by COMANIP_TEST_RUN_CACHE is the caller's
+        shutil.rmtree(os.environ["COMANIP_TEST_RUN_CACHE"], ignore_errors=True)
