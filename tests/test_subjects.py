@@ -86,15 +86,16 @@ def cfg_overrides(path) -> list[str]:
 
 
 def test_identity_is_in_the_fit_key_and_whom_it_simulates_in_the_agents():
-    base = comanip.compose(["human=cvae"])
-    fitted = comanip.compose(["human=cvae", "human.subject_dim=2"])
+    base = comanip.compose(["human=cvae", "human.subject_dim=0"])  # the thesis' average person
+    fitted = comanip.compose(["human=cvae"])  # the default: a 2-vector per subject
     panel = comanip.compose(["human=cvae", "human.subject_dim=2", "human.subject=panel"])
 
     def use(cfg):  # what an agent's key holds of its person (comanip.stages.resolve)
         return keys.section_key(cfg, "human", keys.USE)
 
-    # at their defaults the new fields leave the cached person's and agents' keys alone
-    assert "subject_dim" not in fit_settings(base) and "subject" not in use(base)
+    # identity is in every fit key (its default changed); whom it simulates, only when set
+    assert fit_settings(base)["subject_dim"] == 0 and fit_settings(fitted)["subject_dim"] == 2
+    assert "subject" not in use(base) and "subject" not in use(fitted)
     assert fit_settings(fitted) != fit_settings(base)
     assert fit_settings(panel) == fit_settings(fitted)  # the same fitted model ...
     assert use(panel) != use(fitted) and use(panel)["subject"] == "panel"  # ... other people
@@ -166,6 +167,8 @@ def test_the_spread_reference_counts_pairs_of_panels_within_the_band():
     # (1.5 / 2 = 0.75), not for 100 against 1000 (2 / 1.5 = 1.33): the band is one-sided
     assert ref["panels"] == [0, 100, 1000] and ref["pairwise_range"] == [1, 2]
     assert ref["pairwise_mean"] == pytest.approx(7 / 6)
+    # against the panels' root mean square (a 1.07, b 1.55): a within, b not (1 / 1.55)
+    assert ref["training_vs_rms"] == 1
 
 
 def test_reference_panels_are_synthetic_panels_clear_of_the_other_offsets():

@@ -10,6 +10,7 @@ so a seeded env draws the same people.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import torch
@@ -40,7 +41,8 @@ class PopulationHuman(TensorDictModuleBase):
         super().__init__()
         self.members = {"cvae": learned, "parametric": panel}
         self.cvae_weight = float(cvae_weight)
-        self.n_subjects = max(learned.n_subjects, panel.n_subjects)
+        # a uniform subject gives each member's people an equal share: 150 for 50 and 6
+        self.n_subjects = math.lcm(learned.n_subjects, panel.n_subjects)
         self.noise_dims = learned.noise_dims + panel.noise_dims  # in MEMBERS' order
 
     def initial_state(self, batch: int) -> TensorDict:

@@ -1,13 +1,17 @@
 """Fit the C-VAE person and report its fidelity: ``python -m comanip.fit_human``.
 
-Trains on the fixed-gain trials of the store (default: the synthetic store in the cache) with
-a trial-level train/validation split, early stopping on the validation loss, and writes into
+Trains on the fixed-gain trials of the store (default: the synthetic store in the cache), and
+for a synthetic store on recovery and adaptive-gain trials of its panel too, with a
+trial-level train/validation split, early stopping on the validation loss, then fine-tunes in
+closed loop, and writes into
 the run dir ``human.pt`` (also cached, where ``human.checkpoint=auto`` finds it),
 ``human_metrics.json`` (validation reconstruction error and KL), and the fidelity report:
 closed-loop simulations with the learned person under the three fixed gains at ID 4 and 6
 side by side with the stored trials (``fidelity.json``, ``fig_fidelity_profiles.png``,
-``fig_fidelity_metrics.png``), their diversity across seeds, and the same comparison against
-a panel of other people (``fidelity.heldout_panel_seed``) the model never saw.
+``fig_fidelity_metrics.png``), their diversity across seeds, the spread between its people
+(``fig_subjects.png``), the same against a panel of other people (``panel.seed +
+fidelity.heldout_offset``) the model never saw, and the person under adaptive gains
+(:mod:`comanip.stages.fidelity`).
 """
 
 from __future__ import annotations
@@ -656,22 +660,30 @@ def fidelity_report(cfg: DictConfig, checkpoint: Path, store: TrialStore, out_di
 
 
 def diversity(cfg: DictConfig, checkpoint: Path, store: TrialStore, episodes: int) -> dict:
-    """Spread of F_ave and movement time under identical conditions (nominal gain, ID 6):
-    across simulated episodes (each its own noise draw) and across one subject's trials."""
+    """Spread of F_ave and movement time under identical conditions (nominal gain, ID 6, one
+    person): across simulated episodes (each its own noise draw) and across one subject's
+    trials, the mean over people of each one's sd. A learned person with identity is simulated
+    as the training subjects (``subject=panel``), so that the spread between its people does
+    not count as the spread of one."""
+    identity = _people_count(cfg, checkpoint) > 0
+    if identity:
+        cfg = OmegaConf.merge(cfg, {"human": {"subject": "panel"}})
     _, per = simulate(cfg, checkpoint, "nom", 6, episodes, int(cfg.seed) + 1)
     data = data_cells(cfg, store).get(("nom", 6), [])
-    subjects = sorted({t["subject"] for t in data})
 
     def sd(rows, k):
         vals = np.array([r[k] for r in rows], dtype=float)
         vals = vals[~np.isnan(vals)]
         return float(vals.std(ddof=1)) if vals.size > 1 else float("nan")
 
+    def within(rows, k):  # the mean over people of each one's sd
+        return float(np.nanmean([sd([r for r in rows if r["subject"] == s], k)
+                                 for s in sorted({r["subject"] for r in rows})]))  # fmt: skip
+
     out = {"condition": "nom", "id": 6}
     for k in ("F_ave", "movement_time"):
-        out[f"{k}_sd_sim"] = sd(per, k)
-        out[f"{k}_sd_data_within_subject"] = float(np.nanmean(
-            [sd([t for t in data if t["subject"] == s], k) for s in subjects]))  # fmt: skip
+        out[f"{k}_sd_sim"] = within(per, k) if identity else sd(per, k)
+        out[f"{k}_sd_data_within_subject"] = within(data, k)
     return out
 
 
@@ -791,13 +803,17 @@ def spread_reference(spreads: dict[int, dict[str, float]], training: int, held: 
     """What the between-subject floor asks of panels of the synthetic people themselves: how
     many (cell, measure) spreads of one panel are within the band of another's, for the
     training panel against the held-out one and, over the reference panels, for every
-    ordered pair of panels."""
+    ordered pair of panels and for the training panel against their root mean square."""
     out = {"band": BETWEEN_BAND, "of": len(spreads[training]),
            "training_vs_heldout": within_band(spreads[training], spreads[held])}
     if len(spreads) > 2:
         pairs = [within_band(spreads[a], spreads[b]) for a in spreads for b in spreads if a != b]
+        # the root mean square over panels of each spread: the population's, as far as known
+        rms = {k: float(np.sqrt(np.mean([sp[k] ** 2 for sp in spreads.values()])))
+               for k in spreads[training]}  # fmt: skip
         out.update({"panels": sorted(spreads), "pairwise_mean": float(np.mean(pairs)),
-                    "pairwise_range": [int(min(pairs)), int(max(pairs))]})  # fmt: skip
+                    "pairwise_range": [int(min(pairs)), int(max(pairs))],
+                    "training_vs_rms": within_band(spreads[training], rms)})  # fmt: skip
     return out
 
 
