@@ -20,7 +20,8 @@ components.load()  # the schemas beside their classes, registered before any tes
 # (pytest-xdist workers inherit the first process' choice, so they build each artifact once,
 # under the resolver's lock, and share it)
 OWN_CACHE = "COMANIP_TEST_RUN_CACHE" not in os.environ  # made here: removed at the end
-os.environ.setdefault("COMANIP_TEST_RUN_CACHE", tempfile.mkdtemp(prefix="comanip-test-cache-"))
+if OWN_CACHE:  # (not setdefault: its argument, a new folder, would be made either way)
+    os.environ["COMANIP_TEST_RUN_CACHE"] = tempfile.mkdtemp(prefix="comanip-test-cache-")
 os.environ["COMANIP_CACHE"] = os.environ["COMANIP_TEST_RUN_CACHE"]
 
 
