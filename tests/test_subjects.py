@@ -130,6 +130,7 @@ def test_identity_is_in_the_fit_key_and_whom_it_simulates_in_the_agents():
 def test_a_fit_learns_a_vector_per_subject_and_reports_the_spread(tmp_path):
     from comanip.artifacts.store import TrialStore
     from comanip.humans.cvae import build, load_cvae
+    from comanip.stages import fit_human as F
     from comanip.stages.fit_human import COMPARED, data_cells, fit_model, subject_spread
 
     small = [f"paths.cache={tmp_path / 'cache'}", "source.sessions=1"]
@@ -149,6 +150,7 @@ def test_a_fit_learns_a_vector_per_subject_and_reports_the_spread(tmp_path):
                                             "human.people=4"]))  # fmt: skip
     rows = subject_spread(used, tmp_path / "h.pt", store, data_cells(used, store), False)
     assert len(rows) == 6 and all(r["people_sim"] == 4 for r in rows)
+    assert F.reported_spreads(rows) == F.panel_spreads(used, store)  # the data's, either way
     for k in COMPARED:
         assert all(f"{k}_between_sd_sim" in r and f"{k}_within_ok" in r for r in rows)
         for r in rows:  # four people: too few to draw panels of six from

@@ -677,8 +677,7 @@ def diversity(cfg: DictConfig, checkpoint: Path, store: TrialStore, episodes: in
         return float(vals.std(ddof=1)) if vals.size > 1 else float("nan")
 
     def within(rows, k):  # the mean over people of each one's sd
-        return float(np.nanmean([sd([r for r in rows if r["subject"] == s], k)
-                                 for s in sorted({r["subject"] for r in rows})]))  # fmt: skip
+        return _spread(rows, k, sorted({r["subject"] for r in rows}))[1]
 
     out = {"condition": "nom", "id": 6}
     for k in ("F_ave", "movement_time"):
@@ -744,7 +743,7 @@ def subject_spread(cfg: DictConfig, checkpoint: Path, store: TrialStore,
             b_data, w_data = _spread(data, k, subjects)
             row.update({f"{k}_between_sd_sim": b_sim, f"{k}_between_sd_data": b_data,
                         f"{k}_within_sd_sim": w_sim, f"{k}_within_sd_data": w_data})  # fmt: skip
-            row[f"{k}_between_ok"] = bool(abs(b_sim / b_data - 1.0) <= BETWEEN_BAND)
+            row[f"{k}_between_ok"] = _in_band(b_sim, b_data)
             lo, hi = panel_range(per, k, list(range(n_people)), len(subjects), int(cfg.seed))
             row[f"{k}_between_range_sim"] = [lo, hi]
             row[f"{k}_between_plausible"] = bool(lo <= b_data <= hi)
@@ -794,9 +793,20 @@ def panel_spreads(cfg: DictConfig, store: TrialStore) -> dict[str, float]:
     return out
 
 
+def reported_spreads(rows: list[dict]) -> dict[str, float]:
+    """``panel_spreads`` of a panel whose ``subject_spread`` rows are already made."""
+    return {f"G_{r['condition']} ID {r['id']} {k}": r[f"{k}_between_sd_data"]
+            for r in rows for k in COMPARED}  # fmt: skip
+
+
+def _in_band(spread: float, reference: float) -> bool:
+    """The subject-spread floor: within BETWEEN_BAND of the reference's."""
+    return bool(abs(spread / reference - 1.0) <= BETWEEN_BAND)
+
+
 def within_band(a: dict[str, float], b: dict[str, float]) -> int:
     """How many (cell, measure) spreads of ``a`` are within BETWEEN_BAND of ``b``'s."""
-    return sum(abs(a[k] / b[k] - 1.0) <= BETWEEN_BAND for k in b)
+    return sum(_in_band(a[k], b[k]) for k in b)
 
 
 def spread_reference(spreads: dict[int, dict[str, float]], training: int, held: int) -> dict:
@@ -841,8 +851,10 @@ def run(cfg: DictConfig, run_dir: Path, held_cfg: DictConfig,
     report["heldout_people"] = {"panel_seed": held, **fidelity_report(
         held_cfg, cached, TrialStore.load(held_cfg.data.store), run_dir / "heldout",
         episodes)}  # fmt: skip
-    spreads = {int(c.panel.seed): panel_spreads(c, TrialStore.load(c.data.store))
-               for c in (cfg, held_cfg, *reference)}  # fmt: skip
+    spreads = {int(cfg.panel.seed): reported_spreads(report["fidelity"]["subjects"]),
+               held: reported_spreads(report["heldout_people"]["subjects"])}  # fmt: skip
+    spreads.update({int(c.panel.seed): panel_spreads(c, TrialStore.load(c.data.store))
+                    for c in reference})  # fmt: skip
     report["subjects_reference"] = spread_reference(spreads, int(cfg.panel.seed), held)
     report["adaptive_gains"] = adaptive_report(cfg, run_dir)
     write_json(run_dir / "fidelity.json", report)
