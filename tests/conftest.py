@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
+from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
@@ -57,17 +58,31 @@ def intent_checkpoint(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
-def human_checkpoint(tmp_path_factory):
-    """A C-VAE checkpoint of the default shape with untrained weights (for wiring tests)."""
+def person_checkpoint(tmp_path_factory):
+    """``person_checkpoint(option)``: a C-VAE checkpoint of the shape of ``human=option`` with
+    untrained weights (for wiring tests), made once per option."""
     import comanip
     from comanip.artifacts.checkpoints import save_checkpoint
     from comanip.humans.cvae import build, fit_settings
 
-    cfg = comanip.compose(["human=cvae"])
-    path = tmp_path_factory.mktemp("ckpt") / "human.pt"
-    save_checkpoint(path, "human", build(fit_settings(cfg), n_subjects=6).state_dict(),
-                    {"config": fit_settings(cfg), "subjects": list(range(6))})  # fmt: skip
-    return path
+    made: dict[str, Path] = {}
+
+    def checkpoint(option: str = "cvae") -> Path:
+        if option not in made:
+            settings = fit_settings(comanip.compose([f"human={option}"]))
+            path = tmp_path_factory.mktemp("ckpt") / "human.pt"
+            save_checkpoint(path, "human", build(settings, n_subjects=6).state_dict(),
+                            {"config": settings, "subjects": list(range(6))})  # fmt: skip
+            made[option] = path
+        return made[option]
+
+    return checkpoint
+
+
+@pytest.fixture(scope="session")
+def human_checkpoint(person_checkpoint):
+    """A C-VAE checkpoint of the default shape with untrained weights (for wiring tests)."""
+    return person_checkpoint()
 
 
 def pytest_sessionfinish(session, exitstatus):

@@ -14,8 +14,9 @@ def person(path, seed: int, store: str = "/data/trials"):
     torch.manual_seed(seed)
     cfg = comanip.compose(["human=cvae"])
     m = CVAE(40, [8, 16], 5, 8, 32, condition_on_id=True, condition_on_gain=True,
-             condition_on_zone=True)  # fmt: skip
-    save_checkpoint(path, "human", m.state_dict(), {"config": fit_settings(cfg), "store": store})
+             condition_on_zone=True, n_subjects=6, subject_dim=2)  # fmt: skip
+    save_checkpoint(path, "human", m.state_dict(), {"config": fit_settings(cfg), "store": store,
+                                                    "subjects": list(range(6))})  # fmt: skip
     return path
 
 

@@ -48,8 +48,9 @@ def digest(obj) -> str:
     return hashlib.sha256(json.dumps(rounded(obj), sort_keys=True).encode()).hexdigest()[:16]
 
 
-def seeded_checkpoint(path: Path, kind: str, module: torch.nn.Module, config: dict) -> Path:
-    save_checkpoint(path, kind, module.state_dict(), {"config": config})
+def seeded_checkpoint(path: Path, kind: str, module: torch.nn.Module, config: dict,
+                      **manifest) -> Path:  # fmt: skip
+    save_checkpoint(path, kind, module.state_dict(), {"config": config, **manifest})
     return path
 
 
@@ -67,8 +68,9 @@ def checkpoints(tmp_path_factory):
     net = IntentNet(cfg.intent.window, list(cfg.intent.hidden), cfg.intent.leaky_slope)
     intent = seeded_checkpoint(folder / "intent.pt", "intent", net, intent_settings(cfg))
     torch.manual_seed(0)
-    model = build(human_settings(cfg))
-    human = seeded_checkpoint(folder / "human.pt", "human", model, human_settings(cfg))
+    model = build(human_settings(cfg), n_subjects=6)  # a vector per subject of the panel
+    human = seeded_checkpoint(folder / "human.pt", "human", model, human_settings(cfg),
+                              subjects=list(range(6)))  # fmt: skip
     return {"intent": intent, "human": human}
 
 

@@ -43,13 +43,15 @@ def test_required_groups_exist():
 
 @pytest.mark.parametrize(("group", "option"), OPTIONS, ids=[f"{g}={o}" for g, o in OPTIONS])
 def test_every_option_composes_and_instantiates(
-    compose_cfg, intent_checkpoint, human_checkpoint, group, option
+    compose_cfg, intent_checkpoint, person_checkpoint, group, option
 ):
     # trained artifacts come from checkpoints here, not from fitting them in the cache
     extra = [*REQUIRED.get((group, option), []), f"intent.checkpoint={intent_checkpoint}"]
     cfg = compose_cfg([f"{group}={option}", *extra])
     if learned(cfg):  # an option that brings the learned person (cvae, population, ddqn, ...)
-        cfg = compose_cfg([f"{group}={option}", *extra, f"human.checkpoint={human_checkpoint}"])
+        shape = option if group == "human" and cfg.human.kind == "cvae" else "cvae"
+        cfg = compose_cfg([f"{group}={option}", *extra,
+                           f"human.checkpoint={person_checkpoint(shape)}"])  # fmt: skip
     obj = validate(cfg)
     assert isinstance(obj, Config)
     env = make_env(comanip.prepare(cfg), batch_size=2)
@@ -68,7 +70,7 @@ def test_ddqn_composes_with_every_other_option(group, option):
     obj = validate(cfg)
     assert obj.agent.kind == "ddqn"
     if group in ("human", "intent"):  # the command line wins over the agent's choice
-        assert cfg[group].kind == option
+        assert option.startswith(cfg[group].kind)  # cvae_fixed_gain: a cvae
     elif group != "experiment":
         assert cfg.human.kind == "cvae" and cfg.intent.kind == "ann"
 

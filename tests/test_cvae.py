@@ -28,11 +28,17 @@ from comanip.humans.cvae import (
 from comanip.sim.task import zone_width
 from comanip.stages.fit_human import batch_tensors
 
+AVERAGE = ["human=cvae", "human.subject_dim=0"]  # the thesis' one average person's shape
+SUBJECTS = list(range(6))  # the default panel's subjects, for a model with identity
 
-def model(seed: int = 0, zone: bool = True) -> CVAE:
+
+def model(seed: int = 0, zone: bool = True, identity: bool = False) -> CVAE:
+    """An untrained person of the default size; ``identity``: a 2-vector per subject (the
+    default person's shape), else one average person."""
     torch.manual_seed(seed)
     m = CVAE(40, [8, 16], 5, 8, 32, condition_on_id=True, condition_on_gain=True,
-             condition_on_zone=zone)  # fmt: skip
+             condition_on_zone=zone, n_subjects=len(SUBJECTS) if identity else 0,
+             subject_dim=2 if identity else 0, subject_init=1.0)  # fmt: skip
     if zone:
         m.task_D.fill_(0.4)
     m.mean.copy_(torch.tensor([10.0, 0.1, 1.0, 0.2]))
@@ -189,24 +195,30 @@ def test_the_zone_condition_puts_the_zones_edge_at_one_place_for_every_id():
 
 
 def test_a_zone_conditioned_person_keeps_its_task_distance_through_a_checkpoint(tmp_path):
-    cfg = comanip.compose(["human=cvae"])
+    cfg = comanip.compose(AVERAGE)
     m = build(fit_settings(cfg))
     m.task_D.fill_(0.37)
     save_checkpoint(tmp_path / "h.pt", "human", m.state_dict(), {"config": fit_settings(cfg)})
     loaded, _ = load_cvae(tmp_path / "h.pt", cfg)
     assert float(loaded.task_D) == pytest.approx(0.37)
     with pytest.raises(CheckpointError, match="condition_on_zone"):  # the thesis' conditions
-        load_cvae(tmp_path / "h.pt",
-                  comanip.compose(["human=cvae", "human.condition_on_zone=false"]))
+        load_cvae(tmp_path / "h.pt", comanip.compose([*AVERAGE, "human.condition_on_zone=false"]))
+    with pytest.raises(CheckpointError, match="subject_dim"):  # the default person's shape
+        load_cvae(tmp_path / "h.pt", comanip.compose(["human=cvae"]))
 
 
 def test_checkpoint_shape_mismatch_names_the_key(tmp_path):
-    cfg = comanip.compose(["human=cvae"])
+    cfg = comanip.compose(AVERAGE)
     m = model()
     save_checkpoint(tmp_path / "h.pt", "human", m.state_dict(), {"config": fit_settings(cfg)})
     load_cvae(tmp_path / "h.pt", cfg)  # fits
     with pytest.raises(CheckpointError, match="hidden"):
-        load_cvae(tmp_path / "h.pt", comanip.compose(["human=cvae", "human.hidden=64"]))
+        load_cvae(tmp_path / "h.pt", comanip.compose([*AVERAGE, "human.hidden=64"]))
+    # a checkpoint whose settings ask for identity but that lists no subjects: refused, named
+    save_checkpoint(tmp_path / "s.pt", "human", model(identity=True).state_dict(),
+                    {"config": fit_settings(comanip.compose(["human=cvae"]))})  # fmt: skip
+    with pytest.raises(CheckpointError, match="subject_dim=2 needs the subjects"):
+        load_cvae(tmp_path / "s.pt")
     with pytest.raises(CheckpointError, match="not a 'intent' checkpoint"):
         from comanip.intent.estimator import load_intent_net
 
@@ -214,8 +226,9 @@ def test_checkpoint_shape_mismatch_names_the_key(tmp_path):
 
 
 def test_cvae_person_plugs_into_the_env(tmp_path):
-    cfg = comanip.compose(["human=cvae"])
-    save_checkpoint(tmp_path / "h.pt", "human", model().state_dict(), {"config": fit_settings(cfg)})
+    cfg = comanip.compose(["human=cvae"])  # the default person: a vector per subject
+    save_checkpoint(tmp_path / "h.pt", "human", model(identity=True).state_dict(),
+                    {"config": fit_settings(cfg), "subjects": SUBJECTS})  # fmt: skip
     for agent in ("fixed_max", "ann"):
         extra = [] if agent != "ann" else ["intent=none"]
         c = comanip.compose(["human=cvae", f"human.checkpoint={tmp_path / 'h.pt'}",
@@ -284,7 +297,7 @@ def test_fit_human_command_on_a_small_store(tmp_path):
 
 @pytest.fixture(scope="module")
 def default_fidelity(tmp_path_factory):
-    """The default C-VAE (the cache's, fitted on demand, ~9 min) and its fidelity report."""
+    """The default C-VAE (the cache's, fitted on demand, ~17 min) and its fidelity report."""
     from comanip.fit_human import run as fit_human  # the command: prepares, then reports
 
     return fit_human(comanip.compose(["human=cvae"]), tmp_path_factory.mktemp("fit_human"))
@@ -579,13 +592,15 @@ def test_rollout_starts_the_cart_where_the_trial_started():
 
 
 def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkpoint):
-    """Without adaptive trials the key is what it was; with them, it holds their number and the
-    estimator that drove the gains (its content: another estimator, another person)."""
+    """The fixed-gain person's key holds no estimator; with adaptive trials (the default) the key
+    holds their number and the estimator that drove the gains (its content: another estimator,
+    another person), and every closed-loop setting."""
     from comanip.artifacts.checkpoints import load_checkpoint, save_checkpoint
     from comanip.artifacts.keys import digest
     from comanip.humans.cvae import cache_path
 
-    base = comanip.compose(["human=cvae", f"paths.cache={tmp_path}", "human.recovery_trials=0"])
+    fixed = ["human.recovery_trials=0", "human.adaptive_trials=0", "human.rollout_gain=replay"]
+    base = comanip.compose(["human=cvae", f"paths.cache={tmp_path}", *fixed])
     old = digest({"data": "d", "fit": fit_settings(base)})
     assert cache_path(base, "d").name == f"cvae-{old}.pt"
     state, manifest = load_checkpoint(intent_checkpoint, "intent")
@@ -595,15 +610,20 @@ def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkp
     copy = tmp_path / "copy.pt"
     copy.write_bytes(Path(intent_checkpoint).read_bytes())
 
-    def key(*extra):
-        return cache_path(comanip.compose(["human=cvae", f"paths.cache={tmp_path}",
-                                           "human.recovery_trials=0", *extra]), "d")  # fmt: skip
+    def key(*extra, given=fixed):
+        return cache_path(comanip.compose(["human=cvae", f"paths.cache={tmp_path}", *given,
+                                           *extra]), "d")  # fmt: skip
 
-    with_ = key("human.adaptive_trials=10", f"intent.checkpoint={intent_checkpoint}")
-    assert with_ != cache_path(base, "d")
-    assert with_ != key("human.adaptive_trials=20", f"intent.checkpoint={intent_checkpoint}")
-    assert with_ != key("human.adaptive_trials=10", f"intent.checkpoint={other}")
-    assert with_ == key("human.adaptive_trials=10", f"intent.checkpoint={copy}")  # where: no
+    def adaptive(k: int, estimator=intent_checkpoint, *extra):
+        return key(f"human.adaptive_trials={k}", "human.rollout_gain=estimator",
+                   f"intent.checkpoint={estimator}", *extra, given=["human.recovery_trials=0"])
+
+    with_ = adaptive(10)
+    assert with_ != cache_path(base, "d") and with_ != adaptive(20)
+    assert with_ != adaptive(10, other)
+    assert with_ == adaptive(10, copy)  # its content, not where it lies
+    assert adaptive(20) == key(f"intent.checkpoint={intent_checkpoint}",
+                               given=["human.recovery_trials=0"])  # the default  # fmt: skip
     # recovery trials: their number, not the estimator (fixed gains)
     recover = key("human.recovery_trials=4")
     assert recover != cache_path(base, "d") and recover != key("human.recovery_trials=8")
@@ -614,20 +634,34 @@ def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkp
     assert key("human.condition_on_zone=false") != cache_path(base, "d")  # another model
     # the perceived gain's lag: the same fit on fixed-gain trials, another with adaptive ones
     assert key("human.gain_tau=0.1") == cache_path(base, "d")
-    assert with_ != key("human.adaptive_trials=10", f"intent.checkpoint={intent_checkpoint}",
-                        "human.gain_tau=0.1")  # fmt: skip
-    # the closed loop's gains: made again from the motion, another fit; replay keeps the key
-    assert with_ != key("human.adaptive_trials=10", f"intent.checkpoint={intent_checkpoint}",
-                        "human.rollout_gain=estimator")  # fmt: skip
-    assert with_ == key("human.adaptive_trials=10", f"intent.checkpoint={intent_checkpoint}",
-                        "human.rollout_gain=replay")  # fmt: skip
-    # the roughness term: another fit when on; off (the default) keeps every key
-    assert key("human.rollout_roughness_weight=0") == cache_path(base, "d")
-    assert key("human.rollout_roughness_weight=1") != cache_path(base, "d")
+    assert with_ != adaptive(10, intent_checkpoint, "human.gain_tau=0.1")
+    # the closed loop's gains: made again from the motion or replayed, two fits
+    replayed = key("human.adaptive_trials=10", f"intent.checkpoint={intent_checkpoint}",
+                   "human.rollout_gain=replay", given=["human.recovery_trials=0"])  # fmt: skip
+    assert with_ != replayed
+    # the roughness term, the force weight and identity: each another fit
+    for setting in ("human.rollout_roughness_weight=0.5", "human.rollout_force_weight=0.3",
+                    "human.subject_dim=0", "human.subject_init=0.1"):  # fmt: skip
+        assert key(setting) != cache_path(base, "d"), setting
+
+
+def test_the_fixed_gain_person_keeps_the_key_it_was_cached_under():
+    """The thesis' protocol's person (the default until the defaults changed) leaves the
+    changed fields out of its key, as before they changed, so its cached fit and the agents
+    trained with it stay valid; the new default holds them."""
+    from comanip.artifacts.keys import digest
+
+    changed = ("subject_dim", "subject_init", "adaptive_trials", "rollout_gain",
+               "rollout_roughness_weight")  # fmt: skip
+    fixed = fit_settings(comanip.compose(["human=cvae_fixed_gain"]))
+    assert not set(changed) & set(fixed) and fixed["rollout_force_weight"] == 0.3
+    assert set(changed) <= set(fit_settings(comanip.compose(["human=cvae"])))
+    # the digest of the default's key fields before the change (the code at 2faade9): golden
+    assert digest(fixed) == "690e0915efe700b7"
 
 
 @pytest.mark.parametrize("overrides, match", [
-    (["human.rollout_gain=estimator"], "needs human.adaptive_trials"),
+    (["human.adaptive_trials=0"], "needs human.adaptive_trials"),
     (["human.rollout_gain=teacher", "human.adaptive_trials=2"], "one of replay, estimator"),
 ])  # fmt: skip
 def test_the_closed_loops_gain_refuses_what_it_cannot_do(overrides, match):
@@ -664,8 +698,9 @@ def test_decoder_cell_is_the_lstm_step_written_out():
 
 
 def test_a_recorded_store_fits_its_person_with_the_defaults(tmp_path, small_store):
-    """Recorded people have no panel to simulate: the default recovery trials are dropped where
-    the fit is resolved (the resolved config and the key say so), not refused."""
+    """Recorded people have no panel to simulate: the default recovery and adaptive-gain trials
+    (and with them the estimator in the closed loop) are dropped where the fit is resolved (the
+    resolved config and the key say so), not refused; no estimator is fitted for them."""
     from comanip.artifacts.store import write_store
     from comanip.humans.cvae import cache_path
     from comanip.stages.resolve import prepare
@@ -678,10 +713,14 @@ def test_a_recorded_store_fits_its_person_with_the_defaults(tmp_path, small_stor
     given = comanip.compose(["human=cvae", f"paths.cache={tmp_path / 'cache'}",
                              f"data.store={recorded}", "human.epochs=1",
                              "human.rollout_epochs=0"])  # fmt: skip
-    assert given.human.recovery_trials > 0  # the default
-    out = prepare(given, skip=("scalers", "intent", "agent"), say=lambda *_: None)
-    assert out.human.recovery_trials == 0
+    assert given.human.recovery_trials > 0 and given.human.adaptive_trials > 0  # the defaults
+    assert given.human.rollout_gain == "estimator" and given.intent.kind == "none"
+    said = []
+    out = prepare(given, skip=("scalers", "agent"), say=said.append)
+    assert out.human.recovery_trials == 0 and out.human.adaptive_trials == 0
+    assert out.human.rollout_gain == "replay" and out.intent.checkpoint == "auto"
+    assert not any("intent" in line for line in said), said  # nothing to make its gains
     metrics = json.loads(Path(out.human.checkpoint).with_suffix(".json").read_text())
-    assert metrics["recovery_trials"] == 0
+    assert metrics["recovery_trials"] == 0 and metrics["adaptive_trials"] == 0
     assert metrics["train_trials"] + metrics["validation_trials"] == len(fixed)
     assert Path(out.human.checkpoint) == cache_path(out, metrics["data_hash"])

@@ -305,10 +305,11 @@ def test_compiled_cvae_tick_is_one_graph_that_follows_the_eager_tick(tmp_path, m
     from comanip.artifacts.checkpoints import save_checkpoint
     from comanip.episodes import env as env_module
     from comanip.humans.cvae import fit_settings
-    from tests.test_cvae import model
+    from tests.test_cvae import SUBJECTS, model
 
-    save_checkpoint(tmp_path / "h.pt", "human", model().state_dict(),
-                    {"config": fit_settings(comanip.compose(["human=cvae"]))})  # fmt: skip
+    save_checkpoint(tmp_path / "h.pt", "human", model(identity=True).state_dict(),
+                    {"config": fit_settings(comanip.compose(["human=cvae"])),
+                     "subjects": SUBJECTS})  # the default person's shape  # fmt: skip
     cfg = comanip.prepare(comanip.compose([
         "human=cvae", f"human.checkpoint={tmp_path / 'h.pt'}", "agent=ann", "intent=none",
         "env.compile=true", "env.compile_ticks=2"]))  # fmt: skip

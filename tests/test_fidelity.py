@@ -111,11 +111,6 @@ def default_person_report():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "measured on a fresh cache: 5 of 8 cells within every floor; at ID 4 under ANN-only the "
-    "learned person's completion time is 24 % above the training panel's people's, and under "
-    "random multipliers at ID 6 its F_ave is 22-27 % low on both panels (docs/results.md, 'The "
-    "learned person under adaptive gains')"))
 def test_default_person_within_its_floors_under_adaptive_gains(default_person_report):
     bad = [(r["panel"], r["id"], r["controller"], k) for r in default_person_report["cells"]
            for k in (*fidelity.FLOORS, "success") if not r[k]["within"]]  # fmt: skip

@@ -9,7 +9,7 @@ from omegaconf import OmegaConf
 
 import comanip
 from comanip.artifacts import keys
-from comanip.config import KEY_UNLESS_DEFAULT, NOT_IN_KEY, SCHEMAS, USE_ONLY, derive
+from comanip.config import KEY_UNLESS_DEFAULT, NOT_IN_KEY, SCHEMAS, USE_ONLY, derive, key_unless
 
 SINGLE = ("pareto", "reward", "train", "fidelity", "data", "deploy")  # sections without options
 SECTIONS = [(group, name) for group, options in SCHEMAS.items() for name in options]
@@ -59,6 +59,10 @@ def test_a_new_field_changes_the_key_unless_marked(group, name):
     assert "extra" not in at_default and at_default == keys.section_key(cfg, group)
     set_ = keys.section_key(_with_extra_field(cfg, group, 1, KEY_UNLESS_DEFAULT), group)
     assert set_ != at_default and set_["extra"] == 1
+    # its default changed from 1 to 0: absent at the old value, in the key at the new default
+    old = keys.section_key(_with_extra_field(cfg, group, 1, key_unless(1)), group)
+    assert "extra" not in old and old == keys.section_key(cfg, group)
+    assert keys.section_key(_with_extra_field(cfg, group, 0, key_unless(1)), group)["extra"] == 0
 
 
 def test_the_artifact_keys_follow_their_sections(intent_checkpoint):

@@ -66,7 +66,8 @@ def test_both_person_models_implement_the_declared_interface(human_checkpoint):
     for overrides in (["human=parametric"], ["human=cvae", f"human.checkpoint={human_checkpoint}"]):
         env = comanip.make_env(comanip.compose([*overrides, "reward.scalers=none"]), batch_size=2)
         assert isinstance(env.human, Person)
-        assert env.human.n_subjects == (6 if overrides[0] == "human=parametric" else 1)
+        # the panel's six people; the learned person's 50 new people (subject identity)
+        assert env.human.n_subjects == (6 if overrides[0] == "human=parametric" else 50)
         td = env.reset()
         assert (env.sim["subject"] < env.human.n_subjects).all() and td["obs"].shape[0] == 2
 

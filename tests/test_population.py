@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -17,13 +19,15 @@ def population_cfg(human_checkpoint, *extra):
     return comanip.compose(["human=population", f"human.checkpoint={human_checkpoint}", *extra])
 
 
-def test_population_is_a_person_built_on_the_learned_one(human_checkpoint):
-    cfg = population_cfg(human_checkpoint)
+def test_population_is_a_person_built_on_the_learned_one(human_checkpoint, intent_checkpoint):
+    estimator = f"intent.checkpoint={intent_checkpoint}"  # its adaptive trials' gains: keyed
+    cfg = population_cfg(human_checkpoint, estimator)
     person = make_human(cfg, float(cfg.plant.dt))
     assert isinstance(person, PopulationHuman) and learned(cfg)
-    assert person.n_subjects == int(cfg.panel.n_subjects)
+    # the learned member's 50 people and the panel's 6, each an equal share of the subjects
+    assert person.n_subjects == math.lcm(int(cfg.human.people), int(cfg.panel.n_subjects)) == 150
     # its learned member is the C-VAE that human=cvae fits: the same cache entry, no refit
-    alone = comanip.compose(["human=cvae"])
+    alone = comanip.compose(["human=cvae", estimator])
     assert fit_settings(cfg) == fit_settings(alone)
     assert cache_path(cfg, "data") == cache_path(alone, "data")
 

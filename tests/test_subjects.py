@@ -49,28 +49,20 @@ def test_panel_k_and_new_people_from_the_subjects_spread():
     assert torch.allclose(torch.cov(new.T), torch.cov(learned.T), rtol=0.1, atol=0.1)
 
 
-def test_one_subjects_new_people_are_that_subject_and_a_bad_checkpoint_is_named(tmp_path):
-    from comanip.artifacts.checkpoints import CheckpointError
-    from comanip.humans.cvae import load_cvae
-
+def test_one_subjects_new_people_are_that_subject():
     torch.manual_seed(0)
     one = CVAE(40, [8, 16], 5, 8, 32, n_subjects=1, subject_dim=2, condition_on_zone=True)
     drawn = people(one, "random", 5, seed=0)  # no spread to draw from: a finite copy
     assert torch.isfinite(drawn).all()
     torch.testing.assert_close(drawn, one.subjects.weight.detach().expand(5, 2), atol=1e-2,
                                rtol=0)  # fmt: skip
-    cfg = comanip.compose(["human=cvae", "human.subject_dim=2"])
-    save_checkpoint(tmp_path / "h.pt", "human", identity_model().state_dict(),
-                    {"config": fit_settings(cfg)})  # identity, but no subject list  # fmt: skip
-    with pytest.raises(CheckpointError, match="subject_dim=2 needs the subjects"):
-        load_cvae(tmp_path / "h.pt")
 
 
 def test_a_population_gives_each_members_people_an_equal_share(identity_checkpoint):
     from comanip.humans.base import make_human
 
     cfg = comanip.compose(["human=population", f"human.checkpoint={identity_checkpoint}",
-                           "human.subject_dim=2", "human.people=4"])  # fmt: skip
+                           "human.people=4"])  # fmt: skip
     person = make_human(cfg, float(cfg.plant.dt))
     assert person.n_subjects == 12  # 4 learned people, 6 panel people: each a whole share
 
@@ -112,15 +104,17 @@ def cfg_overrides(path) -> list[str]:
 
 
 def test_identity_is_in_the_fit_key_and_whom_it_simulates_in_the_agents():
-    base = comanip.compose(["human=cvae"])
-    fitted = comanip.compose(["human=cvae", "human.subject_dim=2"])
+    base = comanip.compose(["human=cvae", "human.subject_dim=0"])  # the thesis' average person
+    fitted = comanip.compose(["human=cvae"])  # the default: a 2-vector per subject
     panel = comanip.compose(["human=cvae", "human.subject_dim=2", "human.subject=panel"])
 
     def use(cfg):  # what an agent's key holds of its person (comanip.stages.resolve)
         return keys.section_key(cfg, "human", keys.USE)
 
-    # at their defaults the new fields leave the cached person's and agents' keys alone
-    assert "subject_dim" not in fit_settings(base) and "subject" not in use(base)
+    # identity keys the default person; at the old 0 the key leaves it out, as it was cached;
+    # whom it simulates, only when set
+    assert "subject_dim" not in fit_settings(base) and fit_settings(fitted)["subject_dim"] == 2
+    assert "subject" not in use(base) and "subject" not in use(fitted)
     assert fit_settings(fitted) != fit_settings(base)
     assert fit_settings(panel) == fit_settings(fitted)  # the same fitted model ...
     assert use(panel) != use(fitted) and use(panel)["subject"] == "panel"  # ... other people
@@ -194,6 +188,8 @@ def test_the_spread_reference_counts_pairs_of_panels_within_the_band():
     # (1.5 / 2 = 0.75), not for 100 against 1000 (2 / 1.5 = 1.33): the band is one-sided
     assert ref["panels"] == [0, 100, 1000] and ref["pairwise_range"] == [1, 2]
     assert ref["pairwise_mean"] == pytest.approx(7 / 6)
+    # against the panels' root mean square (a 1.07, b 1.55): a within, b not (1 / 1.55)
+    assert ref["training_vs_rms"] == 1
 
 
 def test_reference_panels_are_synthetic_panels_clear_of_the_other_offsets():

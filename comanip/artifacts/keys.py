@@ -11,7 +11,9 @@ says otherwise in its metadata (``comanip.config.NOT_IN_KEY`` / ``USE_ONLY``):
 their section but do change what is built with it downstream (an agent trained against the
 learned person depends on how that person is simulated). ``KEY_UNLESS_DEFAULT`` fields
 (added after artifacts were cached, their default the old behaviour) enter the key only when
-set otherwise; ``USE_WITH_COMPILE`` fields only when their section's ``compile`` switch is on.
+set otherwise; ``key_unless(old)`` fields (whose default changed) only when not at ``old``,
+the value earlier artifacts were cached at; ``USE_WITH_COMPILE`` fields only when their
+section's ``compile`` switch is on.
 So a new schema field is in every key by default: forgetting to mark it costs
 a refit, never a stale artifact.
 """
@@ -62,6 +64,8 @@ def _left_out(schema: type, name: str, node: dict) -> bool:
     f = schema.__dataclass_fields__[name]
     if "only_with" in f.metadata and not node[f.metadata["only_with"]]:
         return True
+    if "unless" in f.metadata:  # a changed default: out at the value artifacts were cached at
+        return node[name] == f.metadata["unless"]
     return bool(f.metadata.get("unless_default")) and node[name] == f.default
 
 

@@ -32,11 +32,11 @@ from comanip.artifacts.checkpoints import (
 )
 from comanip.artifacts.keys import changed_fields, digest, section_key
 from comanip.config import (
-    KEY_UNLESS_DEFAULT,
     NOT_IN_KEY,
     USE_ONLY,
     USE_UNLESS_DEFAULT,
     ConfigError,
+    key_unless,
     require,
     require_positive,
     schema,
@@ -531,7 +531,7 @@ def build(conf: dict, n_subjects: int = 0) -> CVAE:
 def load_cvae(path: str | Path, cfg: DictConfig | None = None) -> tuple[CVAE, dict]:
     state, manifest = load_checkpoint(path, "human")
     conf = manifest["config"]
-    if cfg is not None:  # a fit at these fields' defaults does not record them
+    if cfg is not None:  # a fit from before these fields were in every key: their old defaults
         check_matches("human", {"config": {"subject_dim": 0, "condition_on_zone": False, **conf}},
                       {k: _plain(cfg.human[k]) for k in SHAPE_KEYS})  # fmt: skip
     try:
@@ -609,9 +609,12 @@ class CVAEHumanConfig:
     # every key: its default changed, and a model without it is another person)
     condition_on_zone: bool = True
     # subject identity (ours, docs/models.md): a learned vector of this size per training
-    # subject in the decoder's condition; 0: one average person, as in the thesis
-    subject_dim: int = field(default=0, metadata=KEY_UNLESS_DEFAULT)
-    subject_init: float = field(default=0.1, metadata=KEY_UNLESS_DEFAULT)  # sd of their start
+    # subject in the decoder's condition; 0: one average person, as in the thesis. This and
+    # the settings marked with key_unless below changed defaults together (docs/results.md):
+    # at their old values the key leaves them out, so the person cached before keeps its key
+    subject_dim: int = field(default=2, metadata=key_unless(0))
+    # sd of their start: the other conditions' scale
+    subject_init: float = field(default=1.0, metadata=key_unless(0.1))
     # whom it simulates with identity: random (new people from the subjects' spread), panel
     # (the training subjects) or K (subject K alone)
     subject: str = field(default="random", metadata=USE_UNLESS_DEFAULT)
@@ -625,19 +628,19 @@ class CVAEHumanConfig:
     rollout_batch: int = 64
     rollout_lr: float = 0.0005
     rollout_hold: float = 1.0  # s after a trial's end the cart must stay where it parked
-    rollout_force_weight: float = 0.3  # force error vs position error in the rollout loss
+    rollout_force_weight: float = 1.0  # force error vs position error in the rollout loss
     rollout_velocity_weight: float = 1.0  # velocity error (per 0.1 m/s) vs position error
     # an adaptive trial's gain in that loop (ours, docs/models.md): replay (the recorded gain,
     # tick by tick) or estimator (made again from the simulated cart by the estimator, the
     # schedule with the trial's multipliers and the shield, as in the env)
-    rollout_gain: str = field(default="replay", metadata=KEY_UNLESS_DEFAULT)
+    rollout_gain: str = field(default="estimator", metadata=key_unless("replay"))
     # the force's tick-to-tick RMS change against the record's (ours, docs/models.md): the
-    # regression loss alone makes the person smoother than the data; 0: off, as before
-    rollout_roughness_weight: float = field(default=0.0, metadata=KEY_UNLESS_DEFAULT)
+    # regression loss alone makes the person smoother than the data; 0: off
+    rollout_roughness_weight: float = field(default=1.0, metadata=key_unless(0.0))
     # adaptive-gain trials added to the fixed-gain data (ours, docs/models.md): each subject of
     # the store's panel this many times per ID under ANN-only and under random multipliers
     # (the estimator's gains, which layer two acts on); 0: the fixed-gain protocol alone
-    adaptive_trials: int = field(default=0, metadata=KEY_UNLESS_DEFAULT)
+    adaptive_trials: int = field(default=20, metadata=key_unless(0))
     # recovery trials added to the data (ours, docs/models.md): each subject of the store's
     # panel this many times per ID from a cart at rest outside the zone (short of it or past
     # it), under the fixed gains in turn: the correction from rest the protocol seldom shows

@@ -1,7 +1,7 @@
 """Fit the C-VAE person and report its fidelity: ``python -m comanip.fit_human``.
 
 Trains on the fixed-gain trials of the store (default: the synthetic store in the cache), and
-for a synthetic store on recovery (and, when asked, adaptive-gain) trials of its panel too, with a
+for a synthetic store on recovery and adaptive-gain trials of its panel too, with a
 trial-level train/validation split, early stopping on the validation loss, then fine-tunes in
 closed loop, and writes into
 the run dir ``human.pt`` (also cached, where ``human.checkpoint=auto`` finds it),

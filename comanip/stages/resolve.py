@@ -56,11 +56,13 @@ def prepare(cfg: DictConfig, *, skip: tuple[str, ...] = (), store: bool = False,
         if _wants(out.reward.scalers, "scalers", skip):
             out.reward.scalers = str(_cached(out, the_store(), pareto.cache_path, _fit_scalers,
                                              "Pareto analysis", say))  # fmt: skip
+        fits_person = cvae.learned(out) and _wants(out.human.checkpoint, "human", skip)
+        if fits_person:  # first: recorded people need no estimator for simulated trials
+            _recorded_people_only(out, the_store())
         if _uses_estimator(out) and _wants(out.intent.checkpoint, "intent", skip):
             out.intent.checkpoint = str(_cached(out, the_store(), estimator.cache_path,
                                                 _fit_intent, "intent estimator", say))  # fmt: skip
-        if cvae.learned(out) and _wants(out.human.checkpoint, "human", skip):
-            _recorded_people_only(out, the_store())
+        if fits_person:
             out.human.checkpoint = str(_cached(out, the_store(), cvae.cache_path, _fit_human,
                                                "C-VAE person", say))  # fmt: skip
         if out.agent.kind == "ddqn" and _wants(out.agent.checkpoint, "agent", skip):
@@ -69,11 +71,15 @@ def prepare(cfg: DictConfig, *, skip: tuple[str, ...] = (), store: bool = False,
 
 
 def _recorded_people_only(cfg: DictConfig, store: TrialStore) -> None:
-    """A recorded store has no panel to simulate from rest outside the zone: its person is
-    keyed and fitted without recovery trials (the resolved config says so). Adaptive-gain
-    trials are opt-in, so asking for them on recorded people stays an error."""
-    if not store.synthetic and int(cfg.human.get("recovery_trials", 0)) > 0:
-        cfg.human.recovery_trials = 0
+    """A recorded store has no panel to simulate (from rest outside the zone, under adaptive
+    gains): its person is keyed and fitted on its own trials alone, without recovery or
+    adaptive-gain trials, so its closed loop replays the recorded gains (the resolved config
+    says so)."""
+    if store.synthetic:
+        return
+    cfg.human.recovery_trials = 0
+    cfg.human.adaptive_trials = 0
+    cfg.human.rollout_gain = "replay"
 
 
 def _uses_estimator(cfg: DictConfig) -> bool:
