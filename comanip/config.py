@@ -390,10 +390,10 @@ class EvalConfig:
     controllers: list[str] = field(default_factory=list)  # fixed_min|fixed_nom|fixed_max|ann|ddqn
     ids: list[int] = field(default_factory=list)
     humans: list[str] = field(default_factory=list)  # EVAL_HUMANS
-    # whom the grid's DDQN agents train with (TRAIN_HUMANS): the training panel's synthetic
-    # people (the reward study's choice on validation people, docs/results.md), the learned
-    # person (the thesis; experiment=thesis_comparison pins it) or the population of both
-    train_human: str = "parametric"
+    # whom the grid's DDQN agents train with (TRAIN_HUMANS): the learned person (the thesis,
+    # and the reward study's choice on validation people with today's person, docs/results.md),
+    # the training panel's synthetic people, or the population of both
+    train_human: str = "cvae"
     fault_levels: list[float] = field(default_factory=list)  # scales the faults preset
     train_seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])  # ddqn, one agent each
     seed_offset: int = 20000  # a grid evaluates on seeds seed + this (never seen in training)

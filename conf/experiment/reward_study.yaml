@@ -6,6 +6,7 @@
 #     python -m comanip.report sweep_dir=outputs/multirun/evaluate/DAY/TIME
 # One lever:  python -m comanip.evaluate experiment=reward_study hydra.mode=RUN lever=unparked
 # The thesis lever's agents are thesis_comparison's (the same cache entries).
+# With the thesis' fixed-gain person (the study's session-16 rows): add human=cvae_fixed_gain.
 defaults:
   - thesis_comparison
 eval:
