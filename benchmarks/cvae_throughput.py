@@ -14,12 +14,10 @@ import tempfile
 from pathlib import Path
 
 import torch
-from _common import env_rate
+from _common import env_rate, untrained_person
 
 import comanip
 from comanip.artifacts.checkpoints import save_checkpoint
-from comanip.humans.cvae import build
-from comanip.humans.cvae import fit_settings as human_settings
 from comanip.intent.estimator import IntentNet
 from comanip.intent.estimator import fit_settings as intent_settings
 
@@ -31,8 +29,7 @@ def main() -> None:
     base = comanip.compose(["human=cvae", "agent=ann"])
     with tempfile.TemporaryDirectory() as tmp:
         human, intent = Path(tmp) / "human.pt", Path(tmp) / "intent.pt"
-        save_checkpoint(human, "human", build(human_settings(base)).state_dict(),
-                        {"config": human_settings(base)})  # fmt: skip
+        untrained_person(human, base)
         save_checkpoint(intent, "intent", IntentNet(40, [50] * 5, 0.01).state_dict(),
                         {"config": intent_settings(base)})  # fmt: skip
         cfg = comanip.compose(["human=cvae", f"human.checkpoint={human}", "agent=ann",

@@ -32,16 +32,14 @@ USE_ONLY = {"key": "use"}  # not the fitted model of its section, but what is bu
 # only when set to something else, so what was cached before it stays valid
 KEY_UNLESS_DEFAULT = {"key": "fit", "unless_default": True}
 USE_UNLESS_DEFAULT = {"key": "use", "unless_default": True}  # the same, for a USE_ONLY field
+# a USE_ONLY field that matters only with the env's compiled tick (in the key only then)
+USE_WITH_COMPILE = {"key": "use", "only_with": "compile"}
 
 
 def key_unless(old: object) -> dict:
     """A field whose default changed after artifacts were cached at ``old``: in the key unless
     it is ``old``, so those artifacts keep their keys and the new default gets its own."""
     return {"key": "fit", "unless": old}
-
-
-# a USE_ONLY field that matters only with the env's compiled tick (in the key only then)
-USE_WITH_COMPILE = {"key": "use", "only_with": "compile"}
 
 
 class ConfigError(UserError):
