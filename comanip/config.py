@@ -42,6 +42,12 @@ def key_unless(old: object) -> dict:
     return {"key": "fit", "unless": old}
 
 
+def use_unless(old: object) -> dict:
+    """``key_unless`` for a USE_ONLY field: in the key of what is built with the section's
+    model (e.g. an agent trained with the person) unless it is ``old``."""
+    return {"key": "use", "unless": old}
+
+
 class ConfigError(UserError):
     """A config value is out of range; the message starts with the full key."""
 

@@ -280,6 +280,10 @@ def test_fit_human_command_on_a_small_store(tmp_path):
     assert 0 <= ref["pairwise_range"][0] <= ref["pairwise_mean"] <= ref["pairwise_range"][1] <= 18
     for part in ("fidelity", "heldout_people"):
         assert all(len(r["F_ave_between_range_sim"]) == 2 for r in saved[part]["subjects"])
+    # the training subjects simulated, against themselves: as many people on both sides
+    same = saved["fidelity"]["subjects_as_trained"]
+    assert len(same) == 6 and all(r["people_sim"] == r["subjects_data"] for r in same)
+    assert "subjects_as_trained" not in saved["heldout_people"]  # they are other people
     adaptive = saved["adaptive_gains"]  # under the estimator's gains, against the panels
     assert len(adaptive["cells"]) == 8 and len(adaptive["recovery"]) == 4
     for fig in ("fig_fidelity_profiles.png", "fig_fidelity_metrics.png",
@@ -324,6 +328,20 @@ def test_default_person_is_faithful_diverse_and_parks(panel, default_fidelity):
         cfg = comanip.prepare(comanip.compose(["agent=ann", "human=cvae", f"id={fid}"]))
         per = measure(cfg, run_episodes(cfg, 60, seed=3))
         assert np.mean([e["success"] for e in per]) >= 0.9
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="not met yet: the default person's training subjects simulated are "
+                   "28-112 % as spread as the panel's (docs/results.md)")  # fmt: skip
+def test_the_default_persons_training_subjects_are_as_far_apart_as_the_panels(default_fidelity):
+    """The between-subject floor where it is well posed: the six training subjects simulated
+    against themselves, each cell's sd of their means within 30 % of the panel's, each one's
+    trial-to-trial spread within the diversity floor."""
+    rows = default_fidelity["fidelity"]["subjects_as_trained"]
+    assert len(rows) == 6
+    assert all(r[f"{k}_within_ok"] for r in rows for k in ("F_ave", "movement_time", "effort"))
+    assert all(r[f"{k}_between_ok"] for r in rows for k in ("F_ave", "movement_time", "effort"))
 
 
 def test_fit_human_keeps_the_learned_persons_overrides():
@@ -547,6 +565,39 @@ def test_the_roughness_gap_is_zero_on_the_records_force_and_grows_as_it_smooths(
         on = float(rollout_loss(m, plant, [s], [6.0], 40, 10, 0.3, 1.0, None, D=0.4,
                                 roughness_weight=1.0))  # fmt: skip
     assert off == plain and on > plain
+
+
+def test_the_subject_gap_asks_for_each_subjects_level_not_each_trials():
+    """Nothing on the record; a subject's trials off by as much either way cost nothing (its
+    mean is right); one subject pushing harder throughout costs, more the harder; ticks after
+    a trial do not count; a person with identity adds it to the rollout loss with a weight."""
+    from comanip.sim.plant import make_plant
+    from comanip.stages.fit_human import rollout_loss, subject_gap
+    from tests.test_subjects import identity_model
+
+    F = torch.stack([trial(200, seed=k)[:, 0] for k in range(4)])
+    x = torch.cumsum(torch.rand(4, 200), 1) / 200
+    masks = (torch.ones_like(F), torch.ones_like(x))
+    who, scale = torch.tensor([0, 0, 1, 1]), torch.tensor(5.0)
+    assert float(subject_gap((F, x), (F, x), masks, who, scale)) == 0.0
+    base = F.abs() + 2.0  # (>= 2 N: a shift of 1 N keeps its sign)
+    swapped = base + torch.tensor([[1.0], [-1.0], [0.0], [0.0]])  # subject 0's mean kept
+    assert float(subject_gap((swapped, x), (base, x), masks, who, scale)) == pytest.approx(
+        0.0, abs=1e-10)  # fmt: skip
+    harder = [F.abs() * torch.tensor([[1.0], [1.0], [k], [k]]) for k in (1.2, 1.5)]
+    gaps = [float(subject_gap((h, x), (F.abs(), x), masks, who, scale)) for h in harder]
+    assert 0 < gaps[0] < gaps[1]
+    ended = (masks[0].clone(), masks[1])
+    ended[0][3, 150:] = 0.0
+    late = F.clone()
+    late[3, 150:] += 100.0  # after trial 3's end: not counted
+    assert float(subject_gap((late, x), (F, x), ended, who, scale)) == 0.0
+    s, m, plant = trial(300), identity_model(), make_plant(comanip.compose([]))
+    with torch.no_grad():
+        args = (m, plant, [s, trial(300, seed=2)], [6.0, 6.0], 40, 10, 0.3, 1.0, [0, 1])
+        plain = float(rollout_loss(*args, D=0.4))
+        on = float(rollout_loss(*args, D=0.4, subject_weight=1.0))
+    assert on > plain
 
 
 @pytest.mark.slow

@@ -9,7 +9,15 @@ from omegaconf import OmegaConf
 
 import comanip
 from comanip.artifacts import keys
-from comanip.config import KEY_UNLESS_DEFAULT, NOT_IN_KEY, SCHEMAS, USE_ONLY, derive, key_unless
+from comanip.config import (
+    KEY_UNLESS_DEFAULT,
+    NOT_IN_KEY,
+    SCHEMAS,
+    USE_ONLY,
+    derive,
+    key_unless,
+    use_unless,
+)
 
 SINGLE = ("pareto", "reward", "train", "fidelity", "data", "deploy")  # sections without options
 SECTIONS = [(group, name) for group, options in SCHEMAS.items() for name in options]
@@ -63,6 +71,12 @@ def test_a_new_field_changes_the_key_unless_marked(group, name):
     old = keys.section_key(_with_extra_field(cfg, group, 1, key_unless(1)), group)
     assert "extra" not in old and old == keys.section_key(cfg, group)
     assert keys.section_key(_with_extra_field(cfg, group, 0, key_unless(1)), group)["extra"] == 0
+    # the same for a field of what is built with the section (the USE level only)
+    use_old = _with_extra_field(cfg, group, 1, use_unless(1))
+    assert keys.section_key(use_old, group, keys.USE) == keys.section_key(cfg, group, keys.USE)
+    use_new = _with_extra_field(cfg, group, 0, use_unless(1))
+    assert keys.section_key(use_new, group, keys.USE)["extra"] == 0
+    assert "extra" not in keys.section_key(use_new, group)  # not the fitted model's
 
 
 def test_the_artifact_keys_follow_their_sections(intent_checkpoint):

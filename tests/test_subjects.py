@@ -49,10 +49,43 @@ def test_panel_k_and_new_people_from_the_subjects_spread():
     assert torch.allclose(torch.cov(new.T), torch.cov(learned.T), rtol=0.1, atol=0.1)
 
 
+def test_the_subject_scale_moves_every_person_from_the_average_one():
+    m = identity_model()
+    learned = m.subjects.weight.detach()
+    mean = learned.mean(0)
+    torch.testing.assert_close(people(m, "panel", 5, 0, scale=2.0), mean + 2 * (learned - mean))
+    torch.testing.assert_close(people(m, "2", 5, 0, scale=0.5), mean + 0.5 * (learned[2:3] - mean))
+    assert torch.allclose(people(m, "panel", 5, 0, scale=0.0), mean.expand_as(learned))
+    # new people: the same draws, twice as far from the mean (their spread four times the variance)
+    torch.testing.assert_close(people(m, "random", 50, 3, scale=2.0) - mean,
+                               2 * (people(m, "random", 50, 3) - mean))  # fmt: skip
+    with pytest.raises(ConfigError, match="human.subject_scale"):
+        comanip.compose(["human=cvae", "human.subject_scale=-1"])
+
+
+def test_new_people_within_the_panel_are_no_farther_out_than_its_farthest_subject():
+    from comanip.humans.cvae import _radii
+
+    m = identity_model()
+    learned = m.subjects.weight.detach()
+    L = torch.linalg.cholesky(torch.cov(learned.T) + 1e-6 * torch.eye(2))
+    anywhere, inside = people(m, "random", 500, 0), people(m, "random", 500, 0, within=True)
+    farthest = _radii(learned, L).max()
+
+    def radius(p):  # in the normal's units, from the subjects' mean (not the draws')
+        return torch.linalg.solve_triangular(L, (p - learned.mean(0)).T, upper=False).norm(dim=0)
+
+    assert (radius(anywhere) > farthest).any() and (radius(inside) <= farthest + 1e-5).all()
+    near = radius(anywhere) <= farthest  # those already inside are the same people
+    torch.testing.assert_close(inside[near], anywhere[near])
+    assert torch.equal(inside, people(m, "random", 500, 0, within=True))  # seeded
+
+
 def test_one_subjects_new_people_are_that_subject():
     torch.manual_seed(0)
     one = CVAE(40, [8, 16], 5, 8, 32, n_subjects=1, subject_dim=2, condition_on_zone=True)
     drawn = people(one, "random", 5, seed=0)  # no spread to draw from: a finite copy
+    torch.testing.assert_close(people(one, "random", 5, seed=0, within=True), drawn)
     assert torch.isfinite(drawn).all()
     torch.testing.assert_close(drawn, one.subjects.weight.detach().expand(5, 2), atol=1e-2,
                                rtol=0)  # fmt: skip

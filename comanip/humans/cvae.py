@@ -32,6 +32,7 @@ from comanip.artifacts.checkpoints import (
 )
 from comanip.artifacts.keys import changed_fields, digest, section_key
 from comanip.config import (
+    KEY_UNLESS_DEFAULT,
     NOT_IN_KEY,
     USE_ONLY,
     USE_UNLESS_DEFAULT,
@@ -40,6 +41,7 @@ from comanip.config import (
     require,
     require_positive,
     schema,
+    use_unless,
 )
 
 CHANNELS = ("F_h", "v", "G_H", "d2t")
@@ -542,34 +544,63 @@ def load_cvae(path: str | Path, cfg: DictConfig | None = None) -> tuple[CVAE, di
     return model.eval(), manifest
 
 
-def people(model: CVAE, subject: str, count: int, seed: int) -> torch.Tensor | None:
+def people(model: CVAE, subject: str, count: int, seed: int, scale: float = 1.0,
+           within: bool = False) -> torch.Tensor | None:  # fmt: skip
     """The vectors of the people the learned person is (``human.subject``): ``random``, new
     people drawn from a normal fitted to the training subjects' vectors (``count`` of them,
-    seeded); ``panel``, the training subjects; ``K``, training subject K alone. None for a
-    model without subject identity (one average person), where only ``random`` is accepted."""
+    seeded); ``panel``, the training subjects; ``K``, training subject K alone. ``scale``
+    moves every vector away from the subjects' mean by that factor (``human.subject_scale``;
+    0: each the average person); ``within`` keeps new people no farther from the mean (in the
+    normal's own units) than the farthest training subject (``human.people_within_panel``).
+    None for a model without subject identity (one average person), where only ``random``
+    is accepted."""
     if model.subjects is None:
         if subject != "random":
             raise ConfigError("human.subject", f"'{subject}' needs a model fitted with subject "
                               "identity (human.subject_dim > 0)")  # fmt: skip
         return None
     learned = model.subjects.weight.detach().clone()
+    if scale != 1.0:  # (at 1, the learned vectors bit for bit)
+        learned = learned.mean(0) + scale * (learned - learned.mean(0))
     if subject == "panel":
         return learned
     if subject == "random":
         dim = learned.shape[1]  # one subject has no spread: its new people are that subject
         cov = torch.cov(learned.T).reshape(dim, -1) if len(learned) > 1 else torch.zeros(dim, dim)
         cov = cov + 1e-6 * torch.eye(dim)  # fewer subjects than dimensions: still valid
-        draws = torch.randn(count, learned.shape[1], generator=torch.Generator().manual_seed(seed))
-        return learned.mean(0) + draws @ torch.linalg.cholesky(cov).T
+        L = torch.linalg.cholesky(cov)
+        gen = torch.Generator().manual_seed(seed)
+        draws = torch.randn(count, dim, generator=gen)
+        if within:
+            draws = _inside(draws, _radii(learned, L).max(), gen)
+        return learned.mean(0) + draws @ L.T
     k = int(subject)
     if not 0 <= k < len(learned):
         raise ConfigError("human.subject", f"the model has subjects 0-{len(learned) - 1}, got {k}")
     return learned[k : k + 1]
 
 
+def _radii(vectors: torch.Tensor, L: torch.Tensor) -> torch.Tensor:
+    """Each vector's distance from their mean in the units of the normal ``L`` (Cholesky)."""
+    centred = torch.linalg.solve_triangular(L, (vectors - vectors.mean(0)).T, upper=False)
+    return centred.norm(dim=0)
+
+
+def _inside(draws: torch.Tensor, radius: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
+    """Standard-normal ``draws`` with those beyond ``radius`` drawn again until inside (the
+    same generator: seeded). A zero radius (one subject) keeps them: nothing to bound by."""
+    if radius <= 0:
+        return draws
+    out = draws.clone()
+    while (far := out.norm(dim=1) > radius).any():
+        out[far] = torch.randn(int(far.sum()), out.shape[1], generator=gen)
+    return out
+
+
 def whom(model: CVAE, human: DictConfig) -> torch.Tensor | None:
     """``people`` as ``human.subject``, ``human.people`` and ``human.people_seed`` ask."""
-    return people(model, str(human.subject), int(human.people), int(human.people_seed))
+    return people(model, str(human.subject), int(human.people), int(human.people_seed),
+                  float(human.subject_scale), bool(human.people_within_panel))  # fmt: skip
 
 
 def learned(cfg: DictConfig) -> bool:
@@ -620,6 +651,14 @@ class CVAEHumanConfig:
     subject: str = field(default="random", metadata=USE_UNLESS_DEFAULT)
     people: int = field(default=50, metadata=USE_UNLESS_DEFAULT)  # new people 'random' draws
     people_seed: int = field(default=0, metadata=USE_UNLESS_DEFAULT)
+    # how far each simulated person is from the average one, in multiples of the learned
+    # vectors' spread (ours, docs/models.md): 1, as fitted; calibrated as xi_0 is, it makes
+    # the training subjects simulated as far apart as the panel's (docs/results.md); 0:
+    # everyone the average person
+    subject_scale: float = field(default=1.0, metadata=use_unless(1.0))
+    # new people ('random') no farther from the average person than the farthest training
+    # subject (ours, docs/models.md): the model is checked on its subjects, not beyond them
+    people_within_panel: bool = field(default=False, metadata=use_unless(False))
     kl_weight: float = 0.01  # on normalized force; 1 (Eq. 2.8 read literally) collapses z
     force_input_noise: float = 0.5  # sd added to the encoder's force channel in training
     slow_weight: float = 1.0  # loss weight of ticks with |v| < 0.03 m/s (parking) vs moving
@@ -637,6 +676,9 @@ class CVAEHumanConfig:
     # the force's tick-to-tick RMS change against the record's (ours, docs/models.md): the
     # regression loss alone makes the person smoother than the data; 0: off
     rollout_roughness_weight: float = field(default=1.0, metadata=key_unless(0.0))
+    # each subject's mean |F| and cart position over its trials against its records' (ours,
+    # docs/models.md): the subjects' own levels, which the per-tick losses blur; 0: off
+    rollout_subject_weight: float = field(default=0.0, metadata=KEY_UNLESS_DEFAULT)
     # adaptive-gain trials added to the fixed-gain data (ours, docs/models.md): each subject of
     # the store's panel this many times per ID under ANN-only and under random multipliers
     # (the estimator's gains, which layer two acts on); 0: the fixed-gain protocol alone
@@ -683,6 +725,7 @@ class CVAEHumanConfig:
                 "> 0 (a fixed-gain trial keeps its gain)")  # fmt: skip
         require(self.recovery_trials >= 0, "recovery_trials", "must be >= 0")
         require(self.rollout_roughness_weight >= 0, "rollout_roughness_weight", "must be >= 0")
+        require(self.rollout_subject_weight >= 0, "rollout_subject_weight", "must be >= 0")
         require_positive(self, "rollout_batch", "rollout_lr")
         require(self.xi_0 >= 0, "xi_0", "must be >= 0")
         require(self.gain_tau >= 0, "gain_tau", "must be >= 0 (s; 0: the gain itself)")
@@ -690,6 +733,7 @@ class CVAEHumanConfig:
         require(0 < self.train_fraction < 1, "train_fraction", "must be in (0, 1)")
         require(self.subject_dim >= 0, "subject_dim", "must be >= 0")
         require(self.subject_init > 0, "subject_init", "must be > 0")
+        require(self.subject_scale >= 0, "subject_scale", "must be >= 0 (0: the average person)")
         require(self.subject in ("random", "panel") or str(self.subject).isdigit(), "subject",
                 f"random, panel or a subject's index, got '{self.subject}'")  # fmt: skip
         require_positive(self, "people")

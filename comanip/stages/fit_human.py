@@ -430,7 +430,8 @@ class GainLoop:
 def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: float,
                  velocity_weight: float, subjects: list[int] | None, D: float,
                  rate: float = 1.0, multipliers: list | None = None,
-                 loop: GainLoop | None = None, roughness_weight: float = 0.0):  # fmt: skip
+                 loop: GainLoop | None = None, roughness_weight: float = 0.0,
+                 subject_weight: float = 0.0):  # fmt: skip
     """Free-running loss: the person drives the (differentiable) plant from rest (where each
     trial started: the task's ``D`` less its first d2t) under each
     trial's recorded gain (constant in a fixed-gain trial, replayed tick by tick in an
@@ -438,7 +439,8 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
     simulated cart and its ``multipliers``, per tick, None for a fixed-gain trial); the
     simulated cart must follow the recorded one and stay where it parked; with
     ``roughness_weight``, its force must also change from tick to tick as much as the
-    recorded one (:func:`roughness_gap`).
+    recorded one (:func:`roughness_gap`); with ``subject_weight``, each subject's trials must
+    on average push as hard and get as far as its records (:func:`subject_gap`).
 
     Teacher forcing alone trains a person that never has to recover from its own errors
     (exposure bias): in closed loop it stops short of the zone and never corrects.
@@ -502,7 +504,29 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
     ).sum() / mask_F.sum()
     if roughness_weight > 0:
         loss = loss + roughness_weight * roughness_gap(Fs, F_rec, mask_F)
+    if subject_weight > 0 and subjects is not None:
+        sim, rec = (Fs, xs), (F_rec, x_rec)
+        loss = loss + subject_weight * subject_gap(sim, rec, (mask_F, mask_x),
+                                                   torch.tensor(subjects), model.std[0])
     return loss
+
+
+def subject_gap(sim: tuple[torch.Tensor, torch.Tensor], rec: tuple[torch.Tensor, torch.Tensor],
+                masks: tuple[torch.Tensor, torch.Tensor], who: torch.Tensor,
+                F_scale: torch.Tensor) -> torch.Tensor:  # fmt: skip
+    """Mean over the batch's subjects of the squared gap between the simulated and recorded
+    mean, over the subject's trials, of each trial's mean |F| (per ``F_scale``) and of its
+    mean cart position (per cm). ``sim``/``rec``: (force, position) ``[B, T]``; ``masks``:
+    their ticks; ``who``: each trial's subject. The per-tick losses leave the subjects closer
+    together than the panel's (docs/results.md): this asks for each one's level directly."""
+    def trial_mean(v: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+        return (v * m).sum(1) / m.sum(1).clamp_min(1.0)
+
+    (F_sim, x_sim), (F_rec, x_rec), (mask_F, mask_x) = sim, rec, masks
+    F_gap = (trial_mean(F_sim.abs(), mask_F) - trial_mean(F_rec.abs(), mask_F)) / F_scale
+    x_gap = (trial_mean(x_sim, mask_x) - trial_mean(x_rec, mask_x)) / 0.01
+    per = [F_gap[who == k].mean() ** 2 + x_gap[who == k].mean() ** 2 for k in who.unique()]
+    return torch.stack(per).mean()
 
 
 def roughness_gap(F_sim: torch.Tensor, F_rec: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -562,7 +586,8 @@ def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True,
                                 float(h.rollout_velocity_weight), _pick(subj, idx),
                                 float(store.manifest["D"]), rate,  # the trials' D
                                 [multipliers.get(i) for i in idx], loop,
-                                float(h.rollout_roughness_weight))  # fmt: skip
+                                float(h.rollout_roughness_weight),
+                                float(h.rollout_subject_weight))  # fmt: skip
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -752,6 +777,15 @@ def subject_spread(cfg: DictConfig, checkpoint: Path, store: TrialStore,
     return rows
 
 
+def as_trained(cfg: DictConfig, checkpoint: Path, store: TrialStore) -> list[dict]:
+    """``subject_spread`` of the training subjects simulated (``human.subject=panel``)
+    against the panel they were fitted on: the same six people on both sides, so the
+    between-subject floor asks no more than the model should do (new people against a panel
+    of six compare two samples, which differ by themselves: ``spread_reference``)."""
+    panel = OmegaConf.merge(cfg, {"human": {"subject": "panel"}})
+    return subject_spread(panel, checkpoint, store, data_cells(cfg, store), progress=False)
+
+
 def _people_count(cfg: DictConfig, checkpoint: Path) -> int:
     """How many distinct people the learned person is (0: one average person)."""
     who = whom(load_cvae(checkpoint, cfg)[0], cfg.human)
@@ -856,6 +890,8 @@ def run(cfg: DictConfig, run_dir: Path, held_cfg: DictConfig,
     spreads.update({int(c.panel.seed): panel_spreads(c, TrialStore.load(c.data.store))
                     for c in reference})  # fmt: skip
     report["subjects_reference"] = spread_reference(spreads, int(cfg.panel.seed), held)
+    if _people_count(cfg, cached):  # the training subjects themselves: the same people
+        report["fidelity"]["subjects_as_trained"] = as_trained(cfg, cached, store)
     report["adaptive_gains"] = adaptive_report(cfg, run_dir)
     write_json(run_dir / "fidelity.json", report)
     for name, part in (("training panel", report["fidelity"]),
@@ -871,6 +907,9 @@ def run(cfg: DictConfig, run_dir: Path, held_cfg: DictConfig,
                 )
             )
         print_subjects(part["subjects"])
+    if "subjects_as_trained" in report["fidelity"]:
+        print("  the training subjects simulated (human.subject=panel), against themselves:")
+        print_subjects(report["fidelity"]["subjects_as_trained"], ranged=False)
     print_reference(report["subjects_reference"])
     print_adaptive(report["adaptive_gains"])
     return report
@@ -887,14 +926,16 @@ def print_reference(ref: dict) -> None:
     print(line)
 
 
-def print_subjects(rows: list[dict]) -> None:
-    print("  between-person sd of the means, simulated vs the panel's (* outside 30 %; "
-          "~ outside the 95 % range of six of the simulated people's); within-person sd "
-          "ratio (* outside a factor 3):")  # fmt: skip
+def print_subjects(rows: list[dict], ranged: bool = True) -> None:
+    """The spread rows; ``ranged``: mark the panel's sd outside the simulated people's range
+    (not for as many simulated people as the panel has: they have no range)."""
+    print("  between-person sd of the means, simulated vs the panel's (* outside 30 %"
+          + ("; ~ outside the 95 % range of six of the simulated people's" if ranged else "")
+          + "); within-person sd ratio (* outside a factor 3):")  # fmt: skip
     for r in rows:
         cells = [f"{k} {r[f'{k}_between_sd_sim']:.3g} vs {r[f'{k}_between_sd_data']:.3g}"
                  f"{'' if r[f'{k}_between_ok'] else '*'}"
-                 f"{'' if r[f'{k}_between_plausible'] else '~'} "
+                 f"{'~' if ranged and not r[f'{k}_between_plausible'] else ''} "
                  f"(x{r[f'{k}_within_sd_sim'] / r[f'{k}_within_sd_data']:.2f}"
                  f"{'' if r[f'{k}_within_ok'] else '*'})" for k in COMPARED]  # fmt: skip
         who = f"G_{r['condition']} ID {r['id']} ({r['people_sim']} people)"
