@@ -165,6 +165,8 @@ def test_a_fit_learns_a_vector_per_subject_and_reports_the_spread(tmp_path):
     store = TrialStore.load(prepared.data.store)
     cfg = comanip.compose(["human=cvae", "human.subject_dim=2", "human.epochs=2",
                            "human.rollout_epochs=1", "human.rollout_batch=36", "human.people=4",
+                           # identity alone: no adaptive trials (their estimator is not resolved)
+                           "human.adaptive_trials=0", "human.rollout_gain=replay",
                            *small])  # fmt: skip
     fit_model(cfg, store, tmp_path / "h.pt", progress=False)
     model, manifest = load_cvae(tmp_path / "h.pt", cfg)

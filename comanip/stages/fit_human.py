@@ -658,7 +658,13 @@ def _monotone(values: list[float], falling: bool) -> bool:
 
 
 def fidelity_report(cfg: DictConfig, checkpoint: Path, store: TrialStore, out_dir: Path,
-                    episodes: int = 60, progress: bool = True) -> dict:  # fmt: skip
+                    episodes: int = 60, progress: bool = True,
+                    trained_on: bool = False) -> dict:  # fmt: skip
+    """The fixed-gain fidelity of the learned person against ``store``'s people;
+    ``trained_on``: the store it was fitted on, where a person with identity is also its
+    training subjects (``subjects_as_trained``: the same people on both sides, so the
+    between-subject floor asks no more than the model should do; new people against a panel
+    of six compare two samples, which differ by themselves: ``spread_reference``)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cells = data_cells(cfg, store)
@@ -676,6 +682,9 @@ def fidelity_report(cfg: DictConfig, checkpoint: Path, store: TrialStore, out_di
     result = compare(sims, cells)
     result["diversity"] = diversity(cfg, checkpoint, store, episodes)
     result["subjects"] = subject_spread(cfg, checkpoint, store, cells, progress)
+    if trained_on and _people_count(cfg, checkpoint):
+        result["subjects_as_trained"] = subject_spread(as_panel(cfg), checkpoint, store, cells,
+                                                       progress)  # fmt: skip
     fig_subject_spread(result["subjects"], COMPARED, BETWEEN_BAND, out_dir / "fig_subjects.png")
     fig_fidelity_profiles(profiles, data_profiles(store), FIXED,
                           out_dir / "fig_fidelity_profiles.png")  # fmt: skip
@@ -692,7 +701,7 @@ def diversity(cfg: DictConfig, checkpoint: Path, store: TrialStore, episodes: in
     not count as the spread of one."""
     identity = _people_count(cfg, checkpoint) > 0
     if identity:
-        cfg = OmegaConf.merge(cfg, {"human": {"subject": "panel"}})
+        cfg = as_panel(cfg)
     _, per = simulate(cfg, checkpoint, "nom", 6, episodes, int(cfg.seed) + 1)
     data = data_cells(cfg, store).get(("nom", 6), [])
 
@@ -777,13 +786,9 @@ def subject_spread(cfg: DictConfig, checkpoint: Path, store: TrialStore,
     return rows
 
 
-def as_trained(cfg: DictConfig, checkpoint: Path, store: TrialStore) -> list[dict]:
-    """``subject_spread`` of the training subjects simulated (``human.subject=panel``)
-    against the panel they were fitted on: the same six people on both sides, so the
-    between-subject floor asks no more than the model should do (new people against a panel
-    of six compare two samples, which differ by themselves: ``spread_reference``)."""
-    panel = OmegaConf.merge(cfg, {"human": {"subject": "panel"}})
-    return subject_spread(panel, checkpoint, store, data_cells(cfg, store), progress=False)
+def as_panel(cfg: DictConfig) -> DictConfig:
+    """The learned person with identity simulated as its training subjects."""
+    return OmegaConf.merge(cfg, {"human": {"subject": "panel"}})
 
 
 def _people_count(cfg: DictConfig, checkpoint: Path) -> int:
@@ -880,7 +885,7 @@ def run(cfg: DictConfig, run_dir: Path, held_cfg: DictConfig,
     )
     report = {"human_metrics": {k: v for k, v in public.items() if "history" not in k}}
     episodes = int(cfg.fidelity.episodes)
-    report["fidelity"] = fidelity_report(cfg, cached, store, run_dir, episodes)
+    report["fidelity"] = fidelity_report(cfg, cached, store, run_dir, episodes, trained_on=True)
     held = int(held_cfg.panel.seed)
     report["heldout_people"] = {"panel_seed": held, **fidelity_report(
         held_cfg, cached, TrialStore.load(held_cfg.data.store), run_dir / "heldout",
@@ -890,8 +895,6 @@ def run(cfg: DictConfig, run_dir: Path, held_cfg: DictConfig,
     spreads.update({int(c.panel.seed): panel_spreads(c, TrialStore.load(c.data.store))
                     for c in reference})  # fmt: skip
     report["subjects_reference"] = spread_reference(spreads, int(cfg.panel.seed), held)
-    if _people_count(cfg, cached):  # the training subjects themselves: the same people
-        report["fidelity"]["subjects_as_trained"] = as_trained(cfg, cached, store)
     report["adaptive_gains"] = adaptive_report(cfg, run_dir)
     write_json(run_dir / "fidelity.json", report)
     for name, part in (("training panel", report["fidelity"]),
