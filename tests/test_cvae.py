@@ -283,6 +283,7 @@ def test_fit_human_command_on_a_small_store(tmp_path):
     # the training subjects simulated, against themselves: as many people on both sides
     same = saved["fidelity"]["subjects_as_trained"]
     assert len(same) == 6 and all(r["people_sim"] == r["subjects_data"] for r in same)
+    assert all(len(r["F_ave_between_redraw_range"]) == 2 for r in same)
     assert "subjects_as_trained" not in saved["heldout_people"]  # they are other people
     adaptive = saved["adaptive_gains"]  # under the estimator's gains, against the panels
     assert len(adaptive["cells"]) == 8 and len(adaptive["recovery"]) == 4
@@ -600,6 +601,33 @@ def test_the_subject_gap_asks_for_each_subjects_level_not_each_trials():
     assert on > plain
 
 
+def test_the_closed_loop_batches_group_by_length_or_draw_at_random():
+    """by_length: the same groups of like length every epoch, in a seeded random order;
+    shuffled: every trial once per epoch, other groups each epoch, the same for the same
+    seed."""
+    from comanip.stages.fit_human import rollout_batches
+
+    seqs = {i: torch.zeros(100 + (37 * i) % 200, 4) for i in range(50)}
+    idx = list(range(50))
+
+    def epochs(how: str, seed: int = 0) -> list[list[list[int]]]:
+        gen = torch.Generator().manual_seed(seed)
+        return [rollout_batches(idx, seqs, 8, how, gen) for _ in range(3)]
+
+    by_length = epochs("by_length")
+    assert by_length[0] != by_length[1]  # the order
+    groups = {tuple(sorted(b)) for b in by_length[0]}
+    assert all({tuple(sorted(b)) for b in e} == groups for e in by_length)
+    ordered = sorted(idx, key=lambda i: len(seqs[i]))
+    assert groups == {tuple(sorted(ordered[k : k + 8])) for k in range(0, 50, 8)}
+    shuffled = epochs("shuffled")
+    for e in shuffled:
+        assert sorted(i for b in e for i in b) == idx and len(e) == 7
+    assert {tuple(sorted(b)) for b in shuffled[0]} != groups
+    assert shuffled[0] != shuffled[1] and shuffled == epochs("shuffled")
+    assert shuffled != epochs("shuffled", seed=1)
+
+
 @pytest.mark.slow
 def test_the_fit_makes_the_adaptive_trials_gains_again_in_its_closed_loop(small_store,
                                                                           intent_checkpoint):
@@ -692,8 +720,13 @@ def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkp
     assert with_ != replayed
     # the roughness term, the force weight and identity: each another fit
     for setting in ("human.rollout_roughness_weight=0.5", "human.rollout_force_weight=0.3",
-                    "human.subject_dim=0", "human.subject_init=0.1"):  # fmt: skip
+                    "human.subject_dim=0", "human.subject_init=0.1",
+                    "human.rollout_subject_weight=1",
+                    "human.rollout_batches=shuffled"):  # fmt: skip
         assert key(setting) != cache_path(base, "d"), setting
+    # ... at their defaults, out of the key: the people cached before them keep theirs
+    assert key("human.rollout_batches=by_length",
+               "human.rollout_subject_weight=0") == cache_path(base, "d")  # fmt: skip
 
 
 def test_the_fixed_gain_person_keeps_the_key_it_was_cached_under():
@@ -720,6 +753,13 @@ def test_the_closed_loops_gain_refuses_what_it_cannot_do(overrides, match):
 
     with pytest.raises(ConfigError, match=f"human.rollout_gain.*{match}"):
         comanip.compose(["human=cvae", *overrides])
+
+
+def test_the_closed_loops_batches_refuse_what_they_cannot_do():
+    from comanip.config import ConfigError
+
+    with pytest.raises(ConfigError, match="human.rollout_batches.*one of by_length, shuffled"):
+        comanip.compose(["human=cvae", "human.rollout_batches=sorted"])
 
 
 def test_the_perceived_gains_lag_keys_an_agent_only_when_set():

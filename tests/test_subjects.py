@@ -212,6 +212,35 @@ def test_the_panel_range_holds_six_of_the_same_people_about_95_percent_of_the_ti
     assert all(np.isnan(panel_range(people, "F_ave", list(range(6)), 6, seed=0)))  # too few
 
 
+def test_the_redraw_range_holds_the_same_people_drawn_again_about_95_percent_of_the_time():
+    """Six people with trials tight around their means: a narrow range, which another draw of
+    the same people's trials falls in about 95 % of the time and people half as spread do
+    not; one person with a few outlying trials widens it beyond 30 %."""
+    import numpy as np
+
+    from comanip.stages.fit_human import _spread, redraw_range
+
+    rng = np.random.default_rng(1)
+    means = rng.standard_normal(6)
+
+    def rows(spread: float = 1.0) -> list[dict]:
+        return _people_rows(spread * means, 20, rng)
+
+    lo, hi = redraw_range(rows(), "F_ave", list(range(6)), seed=0)
+    assert 0.85 < lo < 1.0 < hi < 1.15
+    ref = _spread(rows(), "F_ave", list(range(6)))[0]
+    inside = [lo <= _spread(rows(), "F_ave", list(range(6)))[0] / ref <= hi
+              for _ in range(300)]  # fmt: skip
+    assert 0.88 <= np.mean(inside) <= 1.0, np.mean(inside)
+    assert not lo <= _spread(rows(0.5), "F_ave", list(range(6)))[0] / ref <= hi
+    outlying = rows(0.1)  # people close together, one with three trials far out
+    for r in [r for r in outlying if r["subject"] == 0][:3]:
+        r["F_ave"] += 3.0
+    lo, hi = redraw_range(outlying, "F_ave", list(range(6)), seed=0)
+    assert lo < 0.7 and hi > 1.3
+    assert all(np.isnan(redraw_range(outlying, "F_ave", [0], seed=0)))
+
+
 def test_the_spread_reference_counts_pairs_of_panels_within_the_band():
     from comanip.stages.fit_human import spread_reference
 

@@ -46,6 +46,7 @@ from comanip.config import (
 
 CHANNELS = ("F_h", "v", "G_H", "d2t")
 ROLLOUT_GAINS = ("replay", "estimator")  # an adaptive trial's gain in the closed-loop fine-tuning
+ROLLOUT_BATCHES = ("by_length", "shuffled")  # how its trials are grouped into batches
 SHAPE_KEYS = (
     "window",
     "channels",
@@ -679,6 +680,10 @@ class CVAEHumanConfig:
     # each subject's mean |F| and cart position over its trials against its records' (ours,
     # docs/models.md): the subjects' own levels, which the per-tick losses blur; 0: off
     rollout_subject_weight: float = field(default=0.0, metadata=KEY_UNLESS_DEFAULT)
+    # its batches (ours, docs/models.md): by_length (trials of like length: little padding) or
+    # shuffled (drawn at random each epoch): a subject's mean over trials picked by their
+    # length is not its mean, so the subject term above wants shuffled
+    rollout_batches: str = field(default="by_length", metadata=KEY_UNLESS_DEFAULT)
     # adaptive-gain trials added to the fixed-gain data (ours, docs/models.md): each subject of
     # the store's panel this many times per ID under ANN-only and under random multipliers
     # (the estimator's gains, which layer two acts on); 0: the fixed-gain protocol alone
@@ -723,6 +728,8 @@ class CVAEHumanConfig:
         require(self.rollout_gain == "replay" or self.adaptive_trials > 0, "rollout_gain",
                 "estimator makes the adaptive trials' gains again: needs human.adaptive_trials "
                 "> 0 (a fixed-gain trial keeps its gain)")  # fmt: skip
+        require(self.rollout_batches in ROLLOUT_BATCHES, "rollout_batches",
+                f"one of {', '.join(ROLLOUT_BATCHES)}, got '{self.rollout_batches}'")
         require(self.recovery_trials >= 0, "recovery_trials", "must be >= 0")
         require(self.rollout_roughness_weight >= 0, "rollout_roughness_weight", "must be >= 0")
         require(self.rollout_subject_weight >= 0, "rollout_subject_weight", "must be >= 0")

@@ -556,6 +556,20 @@ def held(multipliers: list, T: int) -> torch.Tensor:
     return out
 
 
+def rollout_batches(train_idx: list[int], seqs: dict, size: int, how: str,
+                    gen: torch.Generator) -> list[list[int]]:  # fmt: skip
+    """One epoch's batches of trial indices, in a random order: ``by_length``, trials of like
+    length together (the same batches every epoch: little padding); ``shuffled``, drawn anew
+    at random (a batch's trials of one subject are then a sample of its trials, not its
+    slower or its faster ones)."""
+    if how == "shuffled":
+        order = [train_idx[i] for i in torch.randperm(len(train_idx), generator=gen).tolist()]
+        return [order[k : k + size] for k in range(0, len(order), size)]
+    by_length = sorted(train_idx, key=lambda i: len(seqs[i]))
+    batches = [by_length[k : k + size] for k in range(0, len(by_length), size)]
+    return [batches[b] for b in torch.randperm(len(batches), generator=gen).tolist()]
+
+
 def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True,
                          subj: dict | None = None, rate: float = 1.0,
                          multipliers: dict | None = None) -> list[dict]:  # fmt: skip
@@ -572,15 +586,12 @@ def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True,
     extend = int(round(float(h.rollout_hold) / float(cfg.plant.dt)))
     history = []
     quiet = None if progress else True
-    by_length = sorted(train_idx, key=lambda i: len(seqs[i]))
-    size = int(h.rollout_batch)
-    batches = [by_length[k : k + size] for k in range(0, len(by_length), size)]
     epochs = Progress(range(int(h.rollout_epochs)), desc="closed loop", disable=quiet)
     for epoch in epochs:
         model.train()
         total = 0.0
-        for b in torch.randperm(len(batches), generator=gen).tolist():
-            idx = batches[b]
+        for idx in rollout_batches(train_idx, seqs, int(h.rollout_batch), str(h.rollout_batches),
+                                   gen):  # fmt: skip
             loss = rollout_loss(model, plant, [seqs[i] for i in idx], [ids[i] for i in idx],
                                 int(h.window), extend, float(h.rollout_force_weight),
                                 float(h.rollout_velocity_weight), _pick(subj, idx),
@@ -752,6 +763,26 @@ def panel_range(rows: list[dict], key: str, people: list[int], size: int,
     return float(lo), float(hi)
 
 
+def redraw_range(rows: list[dict], key: str, people: list[int],
+                 seed: int) -> tuple[float, float]:  # fmt: skip
+    """The central 95 % of the ratio of two sds of the people's means, each with every
+    person's trials drawn again (bootstrap, independently): how far a perfect model of these
+    same people, given as many trials, would fall from them by chance. Most cells of the
+    panel's give ~0.9-1.1; one with a few outlying trials (ID 6's correction) gives far
+    more than 30 %, so the 30 % floor there is no test of the model. NaN with < 2 people."""
+    groups = _groups(rows, key, people)
+    if len(groups) < 2:
+        return float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+
+    def sds() -> np.ndarray:
+        means = [g[rng.integers(0, g.size, (PANEL_DRAWS, g.size))].mean(1) for g in groups]
+        return np.std(np.stack(means, 1), axis=1, ddof=1)
+
+    lo, hi = np.quantile(sds() / sds(), [0.025, 0.975])
+    return float(lo), float(hi)
+
+
 def subject_spread(cfg: DictConfig, checkpoint: Path, store: TrialStore,
                    cells: dict[tuple[str, int], list[dict]],
                    progress: bool = True) -> list[dict]:  # fmt: skip
@@ -781,6 +812,9 @@ def subject_spread(cfg: DictConfig, checkpoint: Path, store: TrialStore,
             lo, hi = panel_range(per, k, list(range(n_people)), len(subjects), int(cfg.seed))
             row[f"{k}_between_range_sim"] = [lo, hi]
             row[f"{k}_between_plausible"] = bool(lo <= b_data <= hi)
+            lo, hi = redraw_range(data, k, subjects, int(cfg.seed))
+            row[f"{k}_between_redraw_range"] = [lo, hi]
+            row[f"{k}_between_as_redrawn"] = bool(lo <= b_sim / b_data <= hi)
             row[f"{k}_within_ok"] = bool(1 / WITHIN_FACTOR <= w_sim / w_data <= WITHIN_FACTOR)
         rows.append(row)
     return rows
@@ -934,11 +968,13 @@ def print_subjects(rows: list[dict], ranged: bool = True) -> None:
     (not for as many simulated people as the panel has: they have no range)."""
     print("  between-person sd of the means, simulated vs the panel's (* outside 30 %"
           + ("; ~ outside the 95 % range of six of the simulated people's" if ranged else "")
-          + "); within-person sd ratio (* outside a factor 3):")  # fmt: skip
+          + "; ! outside the range of the panel's trials drawn again); within-person sd ratio"
+          " (* outside a factor 3):")  # fmt: skip
     for r in rows:
         cells = [f"{k} {r[f'{k}_between_sd_sim']:.3g} vs {r[f'{k}_between_sd_data']:.3g}"
                  f"{'' if r[f'{k}_between_ok'] else '*'}"
-                 f"{'~' if ranged and not r[f'{k}_between_plausible'] else ''} "
+                 f"{'~' if ranged and not r[f'{k}_between_plausible'] else ''}"
+                 f"{'' if r[f'{k}_between_as_redrawn'] else '!'} "
                  f"(x{r[f'{k}_within_sd_sim'] / r[f'{k}_within_sd_data']:.2f}"
                  f"{'' if r[f'{k}_within_ok'] else '*'})" for k in COMPARED]  # fmt: skip
         who = f"G_{r['condition']} ID {r['id']} ({r['people_sim']} people)"
