@@ -284,6 +284,8 @@ def test_fit_human_command_on_a_small_store(tmp_path):
     same = saved["fidelity"]["subjects_as_trained"]
     assert len(same) == 6 and all(r["people_sim"] == r["subjects_data"] for r in same)
     assert all(len(r["F_ave_between_redraw_range"]) == 2 for r in same)
+    chance = saved["fidelity"]["subjects_floor_by_chance"]
+    assert chance["pairs"] == 18 and 0 <= chance["all_within"] <= 1
     assert "subjects_as_trained" not in saved["heldout_people"]  # they are other people
     adaptive = saved["adaptive_gains"]  # under the estimator's gains, against the panels
     assert len(adaptive["cells"]) == 8 and len(adaptive["recovery"]) == 4

@@ -241,6 +241,31 @@ def test_the_redraw_range_holds_the_same_people_drawn_again_about_95_percent_of_
     assert all(np.isnan(redraw_range(outlying, "F_ave", [0], seed=0)))
 
 
+def test_a_perfect_model_meets_the_floor_by_chance_less_often_where_trials_outlie():
+    """Tight people in two cells: every redraw within 30 % in both; one cell with three
+    outlying trials: the share of redraws within in every pair at once falls."""
+    import numpy as np
+
+    from comanip.stages.fit_human import floor_by_chance
+
+    rng = np.random.default_rng(2)
+    means = 10.0 + rng.standard_normal(6)
+
+    def cell(outliers: int = 0) -> list[dict]:
+        rows = [{"subject": p, "F_ave": float(m + 0.1 * rng.standard_normal()),
+                 "movement_time": float(m + 0.1 * rng.standard_normal()),
+                 "effort": float(m + 0.1 * rng.standard_normal())}
+                for p, m in enumerate(means) for _ in range(20)]  # fmt: skip
+        for r in [r for r in rows if r["subject"] == 0][:outliers]:
+            r["movement_time"] += 30.0
+        return rows
+
+    tight = floor_by_chance({("min", 4): cell(), ("nom", 4): cell()}, seed=0)
+    assert tight["pairs"] == 6 and tight["all_within"] == 1.0 and tight["mean_within"] == 6.0
+    outlying = floor_by_chance({("min", 4): cell(), ("nom", 4): cell(outliers=3)}, seed=0)
+    assert outlying["all_within"] < 0.9 and 5.0 <= outlying["mean_within"] < 6.0
+
+
 def test_the_spread_reference_counts_pairs_of_panels_within_the_band():
     from comanip.stages.fit_human import spread_reference
 

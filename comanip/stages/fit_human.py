@@ -696,6 +696,7 @@ def fidelity_report(cfg: DictConfig, checkpoint: Path, store: TrialStore, out_di
     if trained_on and _people_count(cfg, checkpoint):
         result["subjects_as_trained"] = subject_spread(as_panel(cfg), checkpoint, store, cells,
                                                        progress)  # fmt: skip
+        result["subjects_floor_by_chance"] = floor_by_chance(cells, int(cfg.seed))
     fig_subject_spread(result["subjects"], COMPARED, BETWEEN_BAND, out_dir / "fig_subjects.png")
     fig_fidelity_profiles(profiles, data_profiles(store), FIXED,
                           out_dir / "fig_fidelity_profiles.png")  # fmt: skip
@@ -763,24 +764,50 @@ def panel_range(rows: list[dict], key: str, people: list[int], size: int,
     return float(lo), float(hi)
 
 
-def redraw_range(rows: list[dict], key: str, people: list[int],
-                 seed: int) -> tuple[float, float]:  # fmt: skip
-    """The central 95 % of the ratio of two sds of the people's means, each with every
-    person's trials drawn again (bootstrap, independently): how far a perfect model of these
-    same people, given as many trials, would fall from them by chance. Most cells of the
-    panel's give ~0.9-1.1; one with a few outlying trials (ID 6's correction) gives far
-    more than 30 %, so the 30 % floor there is no test of the model. NaN with < 2 people."""
+def redrawn_ratios(rows: list[dict], key: str, people: list[int],
+                   rng: np.random.Generator) -> np.ndarray | None:  # fmt: skip
+    """``PANEL_DRAWS`` ratios of two sds of the people's means, each with every person's trials
+    drawn again (bootstrap, independently); None with < 2 people."""
     groups = _groups(rows, key, people)
     if len(groups) < 2:
-        return float("nan"), float("nan")
-    rng = np.random.default_rng(seed)
+        return None
 
     def sds() -> np.ndarray:
         means = [g[rng.integers(0, g.size, (PANEL_DRAWS, g.size))].mean(1) for g in groups]
         return np.std(np.stack(means, 1), axis=1, ddof=1)
 
-    lo, hi = np.quantile(sds() / sds(), [0.025, 0.975])
+    return sds() / sds()
+
+
+def redraw_range(rows: list[dict], key: str, people: list[int],
+                 seed: int) -> tuple[float, float]:  # fmt: skip
+    """The central 95 % of :func:`redrawn_ratios`: how far a perfect model of these same
+    people, given as many trials, would fall from them by chance. Most cells of the panel's
+    give ~0.9-1.1; one with a few outlying trials (ID 6's correction) gives far more than
+    30 %, so the 30 % floor there is no test of the model. NaN with < 2 people."""
+    ratios = redrawn_ratios(rows, key, people, np.random.default_rng(seed))
+    if ratios is None:
+        return float("nan"), float("nan")
+    lo, hi = np.quantile(ratios, [0.025, 0.975])
     return float(lo), float(hi)
+
+
+def floor_by_chance(cells: dict[tuple[str, int], list[dict]], seed: int) -> dict:
+    """How often a perfect model of the panel's subjects (their own trials drawn again) meets
+    the between-subject floor: in every (cell, measure) pair at once, and on average."""
+    rng = np.random.default_rng(seed)
+    inside = []
+    for cell in sorted(cells, key=lambda c: (c[1], FIXED.index(c[0]))):
+        subjects = sorted({t["subject"] for t in cells[cell]})
+        for k in COMPARED:
+            ratios = redrawn_ratios(cells[cell], k, subjects, rng)
+            if ratios is not None:
+                inside.append(np.abs(ratios - 1.0) <= BETWEEN_BAND)
+    if not inside:
+        return {"pairs": 0, "all_within": float("nan"), "mean_within": float("nan")}
+    inside = np.stack(inside, 1)
+    return {"pairs": inside.shape[1], "all_within": float(inside.all(1).mean()),
+            "mean_within": float(inside.sum(1).mean()), "draws": PANEL_DRAWS}  # fmt: skip
 
 
 def subject_spread(cfg: DictConfig, checkpoint: Path, store: TrialStore,
@@ -947,6 +974,10 @@ def run(cfg: DictConfig, run_dir: Path, held_cfg: DictConfig,
     if "subjects_as_trained" in report["fidelity"]:
         print("  the training subjects simulated (human.subject=panel), against themselves:")
         print_subjects(report["fidelity"]["subjects_as_trained"], ranged=False)
+        chance = report["fidelity"]["subjects_floor_by_chance"]
+        print(f"  a perfect model of them (their trials drawn again) meets the 30 % floor in all "
+              f"{chance['pairs']} pairs in {chance['all_within']:.0%} of draws, in "
+              f"{chance['mean_within']:.1f} on average")  # fmt: skip
     print_reference(report["subjects_reference"])
     print_adaptive(report["adaptive_gains"])
     return report
