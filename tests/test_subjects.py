@@ -264,6 +264,9 @@ def test_a_perfect_model_meets_the_floor_by_chance_less_often_where_trials_outli
     assert tight["pairs"] == 6 and tight["all_within"] == 1.0 and tight["mean_within"] == 6.0
     outlying = floor_by_chance({("min", 4): cell(), ("nom", 4): cell(outliers=3)}, seed=0)
     assert outlying["all_within"] < 0.9 and 5.0 <= outlying["mean_within"] < 6.0
+    none = floor_by_chance({("min", 4): [r for r in cell() if r["subject"] == 0]}, seed=0)
+    assert none["pairs"] == 0 and none["all_within"] != none["all_within"]  # NaN: nothing to draw
+    assert set(none) == set(tight)
 
 
 def test_the_spread_reference_counts_pairs_of_panels_within_the_band():

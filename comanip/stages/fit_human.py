@@ -804,7 +804,8 @@ def floor_by_chance(cells: dict[tuple[str, int], list[dict]], seed: int) -> dict
             if ratios is not None:
                 inside.append(np.abs(ratios - 1.0) <= BETWEEN_BAND)
     if not inside:
-        return {"pairs": 0, "all_within": float("nan"), "mean_within": float("nan")}
+        return {"pairs": 0, "all_within": float("nan"), "mean_within": float("nan"),
+                "draws": PANEL_DRAWS}  # fmt: skip
     inside = np.stack(inside, 1)
     return {"pairs": inside.shape[1], "all_within": float(inside.all(1).mean()),
             "mean_within": float(inside.sum(1).mean()), "draws": PANEL_DRAWS}  # fmt: skip
