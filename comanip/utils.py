@@ -207,6 +207,23 @@ def _on_sigterm(signum, frame) -> None:
     raise Terminated("terminated")
 
 
+def _interrupt_again(previous: Callable[[Any], None]) -> Callable[[Any], None]:
+    """Python drops an exception raised in a finalizer or a weakref callback (an import's module
+    lock has one): a Ctrl-C or SIGTERM that lands there would be lost and the command run on.
+    Such an interrupt is sent again 10 ms later, from a timer thread, so it arrives outside."""
+
+    def hook(unraisable: Any) -> None:
+        if not isinstance(unraisable.exc_value, KeyboardInterrupt):
+            previous(unraisable)
+            return
+        sig = signal.SIGTERM if isinstance(unraisable.exc_value, Terminated) else signal.SIGINT
+        import threading  # only on this rare path
+
+        threading.Timer(0.01, os.kill, (os.getpid(), sig)).start()
+
+    return hook
+
+
 def entry(main: Callable[[], Any], before: Callable[[], Any] | None = None) -> None:
     """``python -m comanip.<command>``: the overrides checked first (a misspelt key or option
     is one line, exit status 2, before the heavy imports), then ``before`` (registering the
@@ -216,6 +233,7 @@ def entry(main: Callable[[], Any], before: Callable[[], Any] | None = None) -> N
     from comanip.config import ConfigError, check_overrides
 
     signal.signal(signal.SIGTERM, _on_sigterm)
+    sys.unraisablehook = _interrupt_again(sys.unraisablehook)
     try:
         try:
             check_overrides(sys.argv[1:])

@@ -96,3 +96,32 @@ def test_any_command_interrupted_is_one_line(tmp_path, started, sig, code, line)
     assert proc.returncode == code, err[-3000:]
     assert [x for x in err.strip().splitlines() if x.strip()] == [line], err[-3000:]
     assert not (run / "metrics.json").exists()  # nothing half-written
+
+
+DROPPED = """
+import signal, sys, time
+from comanip.utils import entry
+
+class Drops:  # an interrupt raised in a finalizer: Python drops it (as in an import's lock)
+    def __del__(self):
+        signal.raise_signal(signal.{sig})
+
+def main():
+    Drops()
+    time.sleep(20)
+    print("ran on")
+
+entry(main)
+"""
+
+
+@pytest.mark.parametrize(("sig", "code", "line"), [("SIGINT", 130, "comanip: interrupted"),
+                                                   ("SIGTERM", 143, "comanip: terminated")])
+def test_an_interrupt_python_drops_is_sent_again(sig, code, line):
+    """CI once sent Ctrl-C while the command was importing: the interrupt landed in a weakref
+    callback of the import lock, Python dropped it, and the evaluation ran to its end."""
+    proc = subprocess.run([sys.executable, "-c", DROPPED.format(sig=sig)], capture_output=True,
+                          text=True, timeout=60)  # fmt: skip
+    assert proc.returncode == code, proc.stderr[-3000:]
+    assert "ran on" not in proc.stdout
+    assert [x for x in proc.stderr.strip().splitlines() if x.strip()] == [line], proc.stderr
