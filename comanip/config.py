@@ -259,10 +259,16 @@ class FidelityConfig:
     # how far apart two panels of the synthetic people are in their between-subject spread:
     # this many more panels (panel.seed + 1000, + 1001, ...), each collected into the cache
     reference_panels: int = field(default=0, metadata=NOT_IN_KEY)
+    # the training subjects simulated (subjects_as_trained): their between-subject sd also as
+    # the mean over this many draws of as many episodes each as a subject has trials; one
+    # draw is as noisy as the panel's trials, and it, not the model, decides many a cell
+    # (1: one draw only)
+    spread_draws: int = field(default=10, metadata=NOT_IN_KEY)
 
     def validate(self) -> None:
         require(self.episodes >= 2, "episodes", "must be >= 2")
         require(self.reference_panels >= 0, "reference_panels", "must be >= 0")
+        require(self.spread_draws >= 1, "spread_draws", "must be >= 1")
         require(self.adaptive_episodes >= 2, "adaptive_episodes", "must be >= 2")
         require(self.recovery_episodes >= 1, "recovery_episodes", "must be >= 1")
 

@@ -286,6 +286,12 @@ def test_fit_human_command_on_a_small_store(tmp_path):
     assert all(len(r["F_ave_between_redraw_range"]) == 2 for r in same)
     chance = saved["fidelity"]["subjects_floor_by_chance"]
     assert chance["pairs"] == 18 and 0 <= chance["all_within"] <= 1
+    # the model's spread also averaged over draws (fidelity.spread_draws, 10 by default)
+    assert all(r["draws"] == 10 and r["F_ave_between_sd_sim_mean"] > 0 for r in same)
+    assert all(len(r["effort_between_sd_sim_draws"]) == 10 for r in same)
+    lo, hi = same[0]["F_ave_between_mean_redraw_range"]  # one side's noise: narrower
+    assert same[0]["F_ave_between_redraw_range"][0] <= lo < hi
+    assert saved["fidelity"]["subjects_floor_by_chance_mean"]["pairs"] == 18
     assert "subjects_as_trained" not in saved["heldout_people"]  # they are other people
     adaptive = saved["adaptive_gains"]  # under the estimator's gains, against the panels
     assert len(adaptive["cells"]) == 8 and len(adaptive["recovery"]) == 4
@@ -345,6 +351,9 @@ def test_the_default_persons_training_subjects_are_as_far_apart_as_the_panels(de
     assert len(rows) == 6
     assert all(r[f"{k}_within_ok"] for r in rows for k in ("F_ave", "movement_time", "effort"))
     assert all(r[f"{k}_between_ok"] for r in rows for k in ("F_ave", "movement_time", "effort"))
+    # and measured without the model's own noise (the mean over fidelity.spread_draws draws)
+    assert all(r[f"{k}_between_mean_ok"] for r in rows for k in ("F_ave", "movement_time",
+                                                                 "effort"))  # fmt: skip
 
 
 def test_fit_human_keeps_the_learned_persons_overrides():

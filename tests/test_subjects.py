@@ -269,6 +269,54 @@ def test_a_perfect_model_meets_the_floor_by_chance_less_often_where_trials_outli
     assert set(none) == set(tight)
 
 
+def test_the_expected_spread_is_the_mean_over_draws_of_the_sd_of_the_means():
+    """Exact on values built draw by draw; on noisy people it estimates the sd one draw gives
+    with a tenth of its variance over ten draws; NaN without two people or a whole draw."""
+    import numpy as np
+
+    from comanip.stages.fit_human import _spread, expected_spread
+
+    # two draws of three episodes per person: means 0, 1, 2 in the first, 0, 3, 6 in the second
+    rows = [{"subject": p, "F_ave": float(m)} for p in range(3)
+            for m in [p] * 3 + [3 * p] * 3]  # fmt: skip
+    assert expected_spread(rows, "F_ave", [0, 1, 2], 3) == pytest.approx((1.0 + 3.0) / 2)
+    assert expected_spread(rows[:3] + rows[6:9] + rows[12:15], "F_ave", [0, 1, 2], 3) == 1.0
+    rng = np.random.default_rng(3)
+    means = rng.standard_normal(6)
+
+    def noisy(draws: int) -> list[dict]:  # each person's draws in turn, sd 1 per episode
+        return [{"subject": p, "F_ave": float(m + rng.standard_normal())}
+                for p, m in enumerate(means) for _ in range(5 * draws)]  # fmt: skip
+
+    one = [_spread(noisy(1), "F_ave", list(range(6)))[0] for _ in range(400)]
+    ten = [expected_spread(noisy(10), "F_ave", list(range(6)), 5) for _ in range(400)]
+    assert abs(np.mean(ten) - np.mean(one)) < 0.05 * np.mean(one)  # the same quantity
+    assert np.var(ten) < 0.2 * np.var(one)  # measured ~10x more precisely
+    assert np.isnan(expected_spread(rows, "F_ave", [0], 3))
+    assert np.isnan(expected_spread(rows[:2], "F_ave", [0, 1], 3))  # no whole draw
+
+
+def test_with_the_models_side_averaged_a_perfect_model_meets_the_floor_more_often():
+    """The one-sided redraw ratios (the model averaged over draws, the panel one draw) spread
+    less than two draws against each other, and the floor is met more often where trials
+    outlie."""
+    import numpy as np
+
+    from comanip.stages.fit_human import floor_by_chance, redrawn_ratios
+
+    rng = np.random.default_rng(4)
+    rows = _people_rows(rng.standard_normal(6), 8, rng)
+    for r in [r for r in rows if r["subject"] == 0][:2]:
+        r["F_ave"] += 4.0
+    people = list(range(6))
+    two = redrawn_ratios(rows, "F_ave", people, np.random.default_rng(0))
+    one = redrawn_ratios(rows, "F_ave", people, np.random.default_rng(0), one_side=True)
+    assert np.std(np.log(one)) < 0.8 * np.std(np.log(two))
+    cells = {("nom", 6): [{**r, "movement_time": r["F_ave"], "effort": r["F_ave"]} for r in rows]}
+    both, single = floor_by_chance(cells, seed=0), floor_by_chance(cells, seed=0, one_side=True)
+    assert single["all_within"] > both["all_within"] and single["pairs"] == both["pairs"] == 3
+
+
 def test_the_spread_reference_counts_pairs_of_panels_within_the_band():
     from comanip.stages.fit_human import spread_reference
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import logging
 import shutil
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -695,8 +696,10 @@ def fidelity_report(cfg: DictConfig, checkpoint: Path, store: TrialStore, out_di
     result["subjects"] = subject_spread(cfg, checkpoint, store, cells, progress)
     if trained_on and _people_count(cfg, checkpoint):
         result["subjects_as_trained"] = subject_spread(as_panel(cfg), checkpoint, store, cells,
-                                                       progress)  # fmt: skip
+                                                       progress, int(cfg.fidelity.spread_draws))
         result["subjects_floor_by_chance"] = floor_by_chance(cells, int(cfg.seed))
+        if int(cfg.fidelity.spread_draws) > 1:
+            result["subjects_floor_by_chance_mean"] = floor_by_chance(cells, int(cfg.seed), True)
     fig_subject_spread(result["subjects"], COMPARED, BETWEEN_BAND, out_dir / "fig_subjects.png")
     fig_fidelity_profiles(profiles, data_profiles(store), FIXED,
                           out_dir / "fig_fidelity_profiles.png")  # fmt: skip
@@ -764,10 +767,11 @@ def panel_range(rows: list[dict], key: str, people: list[int], size: int,
     return float(lo), float(hi)
 
 
-def redrawn_ratios(rows: list[dict], key: str, people: list[int],
-                   rng: np.random.Generator) -> np.ndarray | None:  # fmt: skip
+def redrawn_ratios(rows: list[dict], key: str, people: list[int], rng: np.random.Generator,
+                   one_side: bool = False) -> np.ndarray | None:  # fmt: skip
     """``PANEL_DRAWS`` ratios of two sds of the people's means, each with every person's trials
-    drawn again (bootstrap, independently); None with < 2 people."""
+    drawn again (bootstrap, independently); ``one_side``: the numerator is the mean of the
+    first draws' sds (a model measured without noise of its own). None with < 2 people."""
     groups = _groups(rows, key, people)
     if len(groups) < 2:
         return None
@@ -776,7 +780,8 @@ def redrawn_ratios(rows: list[dict], key: str, people: list[int],
         means = [g[rng.integers(0, g.size, (PANEL_DRAWS, g.size))].mean(1) for g in groups]
         return np.std(np.stack(means, 1), axis=1, ddof=1)
 
-    return sds() / sds()
+    first = sds()
+    return (first.mean() if one_side else first) / sds()
 
 
 def redraw_range(rows: list[dict], key: str, people: list[int],
@@ -792,15 +797,17 @@ def redraw_range(rows: list[dict], key: str, people: list[int],
     return float(lo), float(hi)
 
 
-def floor_by_chance(cells: dict[tuple[str, int], list[dict]], seed: int) -> dict:
+def floor_by_chance(cells: dict[tuple[str, int], list[dict]], seed: int,
+                    one_side: bool = False) -> dict:  # fmt: skip
     """How often a perfect model of the panel's subjects (their own trials drawn again) meets
-    the between-subject floor: in every (cell, measure) pair at once, and on average."""
+    the between-subject floor: in every (cell, measure) pair at once, and on average;
+    ``one_side``: the model's spread averaged over draws (``fidelity.spread_draws``)."""
     rng = np.random.default_rng(seed)
     inside = []
     for cell in sorted(cells, key=lambda c: (c[1], FIXED.index(c[0]))):
         subjects = sorted({t["subject"] for t in cells[cell]})
         for k in COMPARED:
-            ratios = redrawn_ratios(cells[cell], k, subjects, rng)
+            ratios = redrawn_ratios(cells[cell], k, subjects, rng, one_side)
             if ratios is not None:
                 inside.append(np.abs(ratios - 1.0) <= BETWEEN_BAND)
     if not inside:
@@ -811,13 +818,52 @@ def floor_by_chance(cells: dict[tuple[str, int], list[dict]], seed: int) -> dict
             "mean_within": float(inside.sum(1).mean()), "draws": PANEL_DRAWS}  # fmt: skip
 
 
+def draw_spreads(rows: list[dict], key: str, people: list[int], per_person: int) -> np.ndarray:
+    """The sd of the people's means in each draw, a draw the next ``per_person`` episodes of
+    every person (in the order simulated); empty with < 2 people or no whole draw."""
+    groups = [np.array([r[key] for r in rows if r["subject"] == p], dtype=float) for p in people]
+    draws = min(g.size for g in groups) // per_person if groups else 0
+    if len(groups) < 2 or draws < 1:
+        return np.array([])
+    cut = draws * per_person
+    with warnings.catch_warnings():  # a draw whose episodes of one person are all NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        means = np.stack([np.nanmean(g[:cut].reshape(draws, per_person), 1) for g in groups], 1)
+    return np.std(means, axis=1, ddof=1)
+
+
+def expected_spread(rows: list[dict], key: str, people: list[int], per_person: int) -> float:
+    """The mean over draws of :func:`draw_spreads`: the spread the model gives at the panel's
+    trial count, without the noise of one draw. NaN with < 2 people or no whole draw."""
+    sds = draw_spreads(rows, key, people, per_person)
+    sds = sds[~np.isnan(sds)]
+    return float(sds.mean()) if sds.size else float("nan")
+
+
+def _expected_row(row: dict, key: str, sim: list[dict], data: list[dict], n_people: int,
+                  subjects: list[int], per_person: int, seed: int) -> None:
+    """The spread fields of the model averaged over draws (``fidelity.spread_draws``)."""
+    b_data = _spread(data, key, subjects)[0]
+    b_mean = expected_spread(sim, key, list(range(n_people)), per_person)
+    row[f"{key}_between_sd_sim_mean"] = b_mean
+    row[f"{key}_between_sd_sim_draws"] = draw_spreads(sim, key, list(range(n_people)),
+                                                      per_person).tolist()  # fmt: skip
+    row[f"{key}_between_mean_ok"] = _in_band(b_mean, b_data)
+    ratios = redrawn_ratios(data, key, subjects, np.random.default_rng(seed), one_side=True)
+    lo, hi = (float("nan"),) * 2 if ratios is None else np.quantile(ratios, [0.025, 0.975])
+    row[f"{key}_between_mean_redraw_range"] = [float(lo), float(hi)]
+    row[f"{key}_between_mean_as_redrawn"] = bool(lo <= b_mean / b_data <= hi)
+
+
 def subject_spread(cfg: DictConfig, checkpoint: Path, store: TrialStore,
-                   cells: dict[tuple[str, int], list[dict]],
-                   progress: bool = True) -> list[dict]:  # fmt: skip
+                   cells: dict[tuple[str, int], list[dict]], progress: bool = True,
+                   draws: int = 1) -> list[dict]:  # fmt: skip
     """Between- and within-person spread per fixed-gain cell, the learned person's people
     against the panel's subjects, each simulated person given as many episodes as a subject
     has trials. One average person (no subject identity) is split into as many groups of
-    episodes as the panel has subjects: its "between" spread is then noise alone."""
+    episodes as the panel has subjects: its "between" spread is then noise alone. With
+    ``draws`` > 1 the rows also give the model's spread averaged over that many such draws
+    (``{measure}_between_sd_sim_mean``): one draw is as noisy as the panel's trials."""
     rows, learned = [], _people_count(cfg, checkpoint)
     order = sorted(cells, key=lambda cell: (cell[1], FIXED.index(cell[0])))
     for gain, fid in Progress(order, desc="people", disable=None if progress else True,
@@ -827,11 +873,19 @@ def subject_spread(cfg: DictConfig, checkpoint: Path, store: TrialStore,
         per_subject = max(2, round(len(data) / len(subjects)))
         n_people = learned or len(subjects)
         _, per = simulate(cfg, checkpoint, gain, fid, n_people * per_subject, int(cfg.seed) + 2)
+        more = []  # draws 2.. of as many episodes per person, for the model's spread unblurred
+        if draws > 1:
+            _, more = simulate(cfg, checkpoint, gain, fid, n_people * per_subject * (draws - 1),
+                               int(cfg.seed) + 3)  # fmt: skip
         if not learned:  # the average person: groups of episodes
             per = [{**r, "subject": k % n_people} for k, r in enumerate(per)]
+            more = [{**r, "subject": k % n_people} for k, r in enumerate(more)]
         row = {"condition": gain, "id": fid, "people_sim": n_people, "subjects_data": len(subjects),
-               "episodes_per_person": per_subject}  # fmt: skip
+               "episodes_per_person": per_subject, "draws": draws}  # fmt: skip
         for k in COMPARED:
+            if draws > 1:
+                _expected_row(row, k, per + more, data, n_people, subjects, per_subject,
+                              int(cfg.seed))  # fmt: skip
             b_sim, w_sim = _spread(per, k, list(range(n_people)))
             b_data, w_data = _spread(data, k, subjects)
             row.update({f"{k}_between_sd_sim": b_sim, f"{k}_between_sd_data": b_data,
@@ -979,6 +1033,14 @@ def run(cfg: DictConfig, run_dir: Path, held_cfg: DictConfig,
         print(f"  a perfect model of them (their trials drawn again) meets the 30 % floor in all "
               f"{chance['pairs']} pairs in {chance['all_within']:.0%} of draws, in "
               f"{chance['mean_within']:.1f} on average")  # fmt: skip
+        if "subjects_floor_by_chance_mean" in report["fidelity"]:
+            rows = report["fidelity"]["subjects_as_trained"]
+            met = sum(r[f"{k}_between_mean_ok"] for r in rows for k in COMPARED)
+            chance = report["fidelity"]["subjects_floor_by_chance_mean"]
+            print(f"  the simulated sd as the mean over {rows[0]['draws']} draws: within 30 % in "
+                  f"{met} of {chance['pairs']} pairs; a perfect model, so measured, meets the "
+                  f"floor in all in {chance['all_within']:.0%} of draws, in "
+                  f"{chance['mean_within']:.1f} on average")  # fmt: skip
     print_reference(report["subjects_reference"])
     print_adaptive(report["adaptive_gains"])
     return report
@@ -1000,17 +1062,26 @@ def print_subjects(rows: list[dict], ranged: bool = True) -> None:
     (not for as many simulated people as the panel has: they have no range)."""
     print("  between-person sd of the means, simulated vs the panel's (* outside 30 %"
           + ("; ~ outside the 95 % range of six of the simulated people's" if ranged else "")
-          + "; ! outside the range of the panel's trials drawn again); within-person sd ratio"
-          " (* outside a factor 3):")  # fmt: skip
+          + "; ! outside the range of the panel's trials drawn again; [the simulated sd as the"
+          " mean over draws]); within-person sd ratio (* outside a factor 3):")  # fmt: skip
     for r in rows:
         cells = [f"{k} {r[f'{k}_between_sd_sim']:.3g} vs {r[f'{k}_between_sd_data']:.3g}"
                  f"{'' if r[f'{k}_between_ok'] else '*'}"
                  f"{'~' if ranged and not r[f'{k}_between_plausible'] else ''}"
-                 f"{'' if r[f'{k}_between_as_redrawn'] else '!'} "
-                 f"(x{r[f'{k}_within_sd_sim'] / r[f'{k}_within_sd_data']:.2f}"
+                 f"{'' if r[f'{k}_between_as_redrawn'] else '!'} " + _mean_cell(r, k)
+                 + f"(x{r[f'{k}_within_sd_sim'] / r[f'{k}_within_sd_data']:.2f}"
                  f"{'' if r[f'{k}_within_ok'] else '*'})" for k in COMPARED]  # fmt: skip
         who = f"G_{r['condition']} ID {r['id']} ({r['people_sim']} people)"
         print(f"    {who}: " + ", ".join(cells))
+
+
+def _mean_cell(row: dict, key: str) -> str:
+    """``[mean of N: sd*!] `` when the row has the model's spread averaged over draws."""
+    if f"{key}_between_sd_sim_mean" not in row:
+        return ""
+    return (f"[mean of {row['draws']}: {row[f'{key}_between_sd_sim_mean']:.3g}"
+            f"{'' if row[f'{key}_between_mean_ok'] else '*'}"
+            f"{'' if row[f'{key}_between_mean_as_redrawn'] else '!'}] ")
 
 
 def print_adaptive(part: dict) -> None:
