@@ -345,3 +345,20 @@ def test_reference_panels_are_synthetic_panels_clear_of_the_other_offsets():
                                            "source.path=trials.csv"]))  # fmt: skip
     with pytest.raises(ConfigError, match="reference_panels"):
         comanip.prepare(comanip.compose(["fidelity.reference_panels=-1"]))
+
+
+def test_the_between_subject_floor_is_well_posed_from_twelve_subjects(tmp_path):
+    """A perfect model of the panel's subjects (their trials drawn again) meets the 30 % floor
+    in all 18 cells at once in about half the redraws with six subjects (a few slow trials of
+    one subject carry G_nom ID 6), and nearly always with twelve of the same synthetic people."""
+    from comanip.stages.fit_human import data_cells, floor_by_chance
+    from comanip.stages.resolve import resolve_store
+
+    shares = {}
+    for n in (6, 12):
+        cfg = comanip.compose([f"panel.n_subjects={n}", f"paths.cache={tmp_path}"])
+        store = resolve_store(cfg, progress=False, say=lambda *_: None)
+        chance = floor_by_chance(data_cells(cfg, store), seed=0)
+        assert chance["pairs"] == 18
+        shares[n] = chance["all_within"]
+    assert shares[6] < 0.8 and shares[12] >= 0.95, shares
