@@ -15,6 +15,7 @@ import shutil
 import signal
 import sys
 import tempfile
+import threading
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -217,8 +218,6 @@ def _interrupt_again(previous: Callable[[Any], None]) -> Callable[[Any], None]:
             previous(unraisable)
             return
         sig = signal.SIGTERM if isinstance(unraisable.exc_value, Terminated) else signal.SIGINT
-        import threading  # only on this rare path
-
         threading.Timer(0.01, os.kill, (os.getpid(), sig)).start()
 
     return hook

@@ -840,14 +840,14 @@ def expected_spread(rows: list[dict], key: str, people: list[int], per_person: i
     return float(sds.mean()) if sds.size else float("nan")
 
 
-def _expected_row(row: dict, key: str, sim: list[dict], data: list[dict], n_people: int,
-                  subjects: list[int], per_person: int, seed: int) -> None:
-    """The spread fields of the model averaged over draws (``fidelity.spread_draws``)."""
-    b_data = _spread(data, key, subjects)[0]
-    b_mean = expected_spread(sim, key, list(range(n_people)), per_person)
+def _expected_row(row: dict, key: str, sim: list[dict], data: list[dict], b_data: float,
+                  subjects: list[int], seed: int) -> None:  # fmt: skip
+    """The spread fields of the model averaged over draws (``fidelity.spread_draws``), against
+    the panel's sd ``b_data``."""
+    people, per_person = list(range(row["people_sim"])), row["episodes_per_person"]
+    b_mean = expected_spread(sim, key, people, per_person)
     row[f"{key}_between_sd_sim_mean"] = b_mean
-    row[f"{key}_between_sd_sim_draws"] = draw_spreads(sim, key, list(range(n_people)),
-                                                      per_person).tolist()  # fmt: skip
+    row[f"{key}_between_sd_sim_draws"] = draw_spreads(sim, key, people, per_person).tolist()
     row[f"{key}_between_mean_ok"] = _in_band(b_mean, b_data)
     ratios = redrawn_ratios(data, key, subjects, np.random.default_rng(seed), one_side=True)
     lo, hi = (float("nan"),) * 2 if ratios is None else np.quantile(ratios, [0.025, 0.975])
@@ -883,11 +883,10 @@ def subject_spread(cfg: DictConfig, checkpoint: Path, store: TrialStore,
         row = {"condition": gain, "id": fid, "people_sim": n_people, "subjects_data": len(subjects),
                "episodes_per_person": per_subject, "draws": draws}  # fmt: skip
         for k in COMPARED:
-            if draws > 1:
-                _expected_row(row, k, per + more, data, n_people, subjects, per_subject,
-                              int(cfg.seed))  # fmt: skip
             b_sim, w_sim = _spread(per, k, list(range(n_people)))
             b_data, w_data = _spread(data, k, subjects)
+            if draws > 1:
+                _expected_row(row, k, per + more, data, b_data, subjects, int(cfg.seed))
             row.update({f"{k}_between_sd_sim": b_sim, f"{k}_between_sd_data": b_data,
                         f"{k}_within_sd_sim": w_sim, f"{k}_within_sd_data": w_data})  # fmt: skip
             row[f"{k}_between_ok"] = _in_band(b_sim, b_data)
