@@ -784,13 +784,13 @@ def redrawn_ratios(rows: list[dict], key: str, people: list[int], rng: np.random
     return (first.mean() if one_side else first) / sds()
 
 
-def redraw_range(rows: list[dict], key: str, people: list[int],
-                 seed: int) -> tuple[float, float]:  # fmt: skip
+def redraw_range(rows: list[dict], key: str, people: list[int], seed: int,
+                 one_side: bool = False) -> tuple[float, float]:  # fmt: skip
     """The central 95 % of :func:`redrawn_ratios`: how far a perfect model of these same
     people, given as many trials, would fall from them by chance. Most cells of the panel's
     give ~0.9-1.1; one with a few outlying trials (ID 6's correction) gives far more than
     30 %, so the 30 % floor there is no test of the model. NaN with < 2 people."""
-    ratios = redrawn_ratios(rows, key, people, np.random.default_rng(seed))
+    ratios = redrawn_ratios(rows, key, people, np.random.default_rng(seed), one_side)
     if ratios is None:
         return float("nan"), float("nan")
     lo, hi = np.quantile(ratios, [0.025, 0.975])
@@ -835,23 +835,25 @@ def draw_spreads(rows: list[dict], key: str, people: list[int], per_person: int)
 def expected_spread(rows: list[dict], key: str, people: list[int], per_person: int) -> float:
     """The mean over draws of :func:`draw_spreads`: the spread the model gives at the panel's
     trial count, without the noise of one draw. NaN with < 2 people or no whole draw."""
-    sds = draw_spreads(rows, key, people, per_person)
-    sds = sds[~np.isnan(sds)]
-    return float(sds.mean()) if sds.size else float("nan")
+    return _finite_mean(draw_spreads(rows, key, people, per_person))
+
+
+def _finite_mean(values: np.ndarray) -> float:
+    values = values[~np.isnan(values)]
+    return float(values.mean()) if values.size else float("nan")
 
 
 def _expected_row(row: dict, key: str, sim: list[dict], data: list[dict], b_data: float,
                   subjects: list[int], seed: int) -> None:  # fmt: skip
     """The spread fields of the model averaged over draws (``fidelity.spread_draws``), against
     the panel's sd ``b_data``."""
-    people, per_person = list(range(row["people_sim"])), row["episodes_per_person"]
-    b_mean = expected_spread(sim, key, people, per_person)
+    sds = draw_spreads(sim, key, list(range(row["people_sim"])), row["episodes_per_person"])
+    b_mean = _finite_mean(sds)  # expected_spread, from the draws kept beside it
     row[f"{key}_between_sd_sim_mean"] = b_mean
-    row[f"{key}_between_sd_sim_draws"] = draw_spreads(sim, key, people, per_person).tolist()
+    row[f"{key}_between_sd_sim_draws"] = sds.tolist()
     row[f"{key}_between_mean_ok"] = _in_band(b_mean, b_data)
-    ratios = redrawn_ratios(data, key, subjects, np.random.default_rng(seed), one_side=True)
-    lo, hi = (float("nan"),) * 2 if ratios is None else np.quantile(ratios, [0.025, 0.975])
-    row[f"{key}_between_mean_redraw_range"] = [float(lo), float(hi)]
+    lo, hi = redraw_range(data, key, subjects, seed, one_side=True)
+    row[f"{key}_between_mean_redraw_range"] = [lo, hi]
     row[f"{key}_between_mean_as_redrawn"] = bool(lo <= b_mean / b_data <= hi)
 
 
