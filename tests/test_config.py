@@ -122,6 +122,7 @@ def test_top_level_id_and_seed(compose_cfg):
         ("env.obs_ticks=50", "env.obs_ticks"),
         ("env.compile_ticks=0", "env.compile_ticks"),
         ("panel.force_limit=[80,60]", "panel.force_limit"),
+        ("human=cvae human.rollout_subject_by=cell", "human.rollout_subject_by"),
     ],
 )
 def test_invalid_values_fail_with_key(override, key):

@@ -609,7 +609,12 @@ def test_the_subject_gap_asks_for_each_subjects_level_not_each_trials():
         args = (m, plant, [s, trial(300, seed=2)], [6.0, 6.0], 40, 10, 0.3, 1.0, [0, 1])
         plain = float(rollout_loss(*args, D=0.4))
         on = float(rollout_loss(*args, D=0.4, subject_weight=1.0))
-    assert on > plain
+        per_trial = float(rollout_loss(*args, D=0.4, subject_weight=1.0, subject_by="trial"))
+    assert on > plain and per_trial > plain
+    # by trial: each trial is its own group, so subject 0's trials off either way now cost
+    each = torch.arange(4)
+    assert float(subject_gap((swapped, x), (base, x), masks, each, scale)) > 0.0
+    assert float(subject_gap((F, x), (F, x), masks, each, scale)) == 0.0
 
 
 def test_the_closed_loop_batches_group_by_length_or_draw_at_random():
@@ -732,12 +737,12 @@ def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkp
     # the roughness term, the force weight and identity: each another fit
     for setting in ("human.rollout_roughness_weight=0.5", "human.rollout_force_weight=0.3",
                     "human.subject_dim=0", "human.subject_init=0.1",
-                    "human.rollout_subject_weight=1",
+                    "human.rollout_subject_weight=1", "human.rollout_subject_by=trial",
                     "human.rollout_batches=shuffled"):  # fmt: skip
         assert key(setting) != cache_path(base, "d"), setting
     # ... at their defaults, out of the key: the people cached before them keep theirs
-    assert key("human.rollout_batches=by_length",
-               "human.rollout_subject_weight=0") == cache_path(base, "d")  # fmt: skip
+    assert key("human.rollout_batches=by_length", "human.rollout_subject_weight=0",
+               "human.rollout_subject_by=subject") == cache_path(base, "d")  # fmt: skip
 
 
 def test_the_fixed_gain_person_keeps_the_key_it_was_cached_under():

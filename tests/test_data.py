@@ -63,6 +63,21 @@ def test_protocol_structure():
     assert [c for s, c, _ in orders[0] if s == 0] != [c for s, c, _ in orders[0] if s == 1]
 
 
+def test_twelve_subjects_run_the_same_protocol_on_other_people():
+    """panel=twelve_subjects: each of twelve subjects the thesis' 120 trials in the same order,
+    and their parameters another draw than the six's (another store, another cache key)."""
+    from comanip.humans.parametric import Panel
+    from comanip.stages.collect import config_hash
+
+    six, twelve = comanip.compose([]), comanip.compose(["panel=twelve_subjects"])
+    trials = protocol(twelve)
+    assert len(trials) == 1440
+    assert set(collections.Counter(t["subject"] for t in trials).values()) == {120}
+    assert [t for t in trials if t["subject"] == 0] == protocol(six)[:120]
+    assert Panel(twelve.panel).table.shape == (12, len(Panel(six.panel).names))
+    assert config_hash(twelve) != config_hash(six)
+
+
 def test_default_collect_yields_the_thesis_protocol(default_store):
     s = default_store
     assert len(s) == 720

@@ -21,6 +21,12 @@ TRAIN = ["agent=ddqn", "human=parametric", "id=4", "agent.envs=4", "agent.batch_
          "reward.scalers=none", "intent=none", "logger=csv"]  # fmt: skip
 
 
+def _ctrl_c_reaches_it() -> None:
+    """A command started in the background of a shell inherits Ctrl-C ignored (and Python then
+    leaves it ignored, as it should): the commands tested here get it back, whoever ran pytest."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.fixture
 def started():
     """The commands a test starts, killed when it ends however it ends (a failed wait must not
@@ -36,7 +42,7 @@ def started():
 def _start(started: list, run: Path, *extra: str) -> subprocess.Popen:
     proc = subprocess.Popen([sys.executable, "-m", "comanip.train", *TRAIN, *extra,
                              f"hydra.run.dir={run}"], text=True, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE)  # fmt: skip
+                            stderr=subprocess.PIPE, preexec_fn=_ctrl_c_reaches_it)  # fmt: skip
     started.append(proc)
     return proc
 
@@ -85,7 +91,7 @@ def test_any_command_interrupted_is_one_line(tmp_path, started, sig, code, line)
     proc = subprocess.Popen([sys.executable, "-m", "comanip.evaluate", "agent=fixed_nom",
                              "human=parametric", "reward.scalers=none", "eval.episodes=50000",
                              f"hydra.run.dir={run}"], text=True, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE)  # fmt: skip
+                            stderr=subprocess.PIPE, preexec_fn=_ctrl_c_reaches_it)  # fmt: skip
     started.append(proc)
     deadline = time.time() + 120
     while not run.exists():  # Hydra has composed the config and made the run dir
@@ -121,7 +127,7 @@ def test_an_interrupt_python_drops_is_sent_again(sig, code, line):
     """CI once sent Ctrl-C while the command was importing: the interrupt landed in a weakref
     callback of the import lock, Python dropped it, and the evaluation ran to its end."""
     proc = subprocess.run([sys.executable, "-c", DROPPED.format(sig=sig)], capture_output=True,
-                          text=True, timeout=60)  # fmt: skip
+                          text=True, timeout=60, preexec_fn=_ctrl_c_reaches_it)  # fmt: skip
     assert proc.returncode == code, proc.stderr[-3000:]
     assert "ran on" not in proc.stdout
     assert [x for x in proc.stderr.strip().splitlines() if x.strip()] == [line], proc.stderr

@@ -47,6 +47,7 @@ from comanip.config import (
 CHANNELS = ("F_h", "v", "G_H", "d2t")
 ROLLOUT_GAINS = ("replay", "estimator")  # an adaptive trial's gain in the closed-loop fine-tuning
 ROLLOUT_BATCHES = ("by_length", "shuffled")  # how its trials are grouped into batches
+ROLLOUT_SUBJECT_BY = ("subject", "trial")  # whose level the subject term asks for
 SHAPE_KEYS = (
     "window",
     "channels",
@@ -680,6 +681,10 @@ class CVAEHumanConfig:
     # each subject's mean |F| and cart position over its trials against its records' (ours,
     # docs/models.md): the subjects' own levels, which the per-tick losses blur; 0: off
     rollout_subject_weight: float = field(default=0.0, metadata=KEY_UNLESS_DEFAULT)
+    # what that term averages over: subject (all of a subject's trials in the batch: one
+    # level whatever the gain) or trial (each trial against its own record: the subject's
+    # level in each cell, which the between-subject floor compares)
+    rollout_subject_by: str = field(default="subject", metadata=KEY_UNLESS_DEFAULT)
     # its batches (ours, docs/models.md): by_length (trials of like length: little padding) or
     # shuffled (drawn at random each epoch): a subject's mean over trials picked by their
     # length is not its mean, so the subject term above wants shuffled
@@ -733,6 +738,8 @@ class CVAEHumanConfig:
         require(self.recovery_trials >= 0, "recovery_trials", "must be >= 0")
         require(self.rollout_roughness_weight >= 0, "rollout_roughness_weight", "must be >= 0")
         require(self.rollout_subject_weight >= 0, "rollout_subject_weight", "must be >= 0")
+        require(self.rollout_subject_by in ROLLOUT_SUBJECT_BY, "rollout_subject_by",
+                f"one of {', '.join(ROLLOUT_SUBJECT_BY)}, got '{self.rollout_subject_by}'")
         require_positive(self, "rollout_batch", "rollout_lr")
         require(self.xi_0 >= 0, "xi_0", "must be >= 0")
         require(self.gain_tau >= 0, "gain_tau", "must be >= 0 (s; 0: the gain itself)")

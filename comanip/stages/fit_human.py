@@ -432,7 +432,7 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
                  velocity_weight: float, subjects: list[int] | None, D: float,
                  rate: float = 1.0, multipliers: list | None = None,
                  loop: GainLoop | None = None, roughness_weight: float = 0.0,
-                 subject_weight: float = 0.0):  # fmt: skip
+                 subject_weight: float = 0.0, subject_by: str = "subject"):  # fmt: skip
     """Free-running loss: the person drives the (differentiable) plant from rest (where each
     trial started: the task's ``D`` less its first d2t) under each
     trial's recorded gain (constant in a fixed-gain trial, replayed tick by tick in an
@@ -441,7 +441,8 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
     simulated cart must follow the recorded one and stay where it parked; with
     ``roughness_weight``, its force must also change from tick to tick as much as the
     recorded one (:func:`roughness_gap`); with ``subject_weight``, each subject's trials must
-    on average push as hard and get as far as its records (:func:`subject_gap`).
+    on average push as hard and get as far as its records (:func:`subject_gap`; ``subject_by``
+    ``trial``: each trial against its own record).
 
     Teacher forcing alone trains a person that never has to recover from its own errors
     (exposure bias): in closed loop it stops short of the zone and never corrects.
@@ -507,8 +508,9 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
         loss = loss + roughness_weight * roughness_gap(Fs, F_rec, mask_F)
     if subject_weight > 0 and subjects is not None:
         sim, rec = (Fs, xs), (F_rec, x_rec)
-        loss = loss + subject_weight * subject_gap(sim, rec, (mask_F, mask_x),
-                                                   torch.tensor(subjects), model.std[0])
+        who = torch.tensor(subjects) if subject_by == "subject" else torch.arange(B)
+        loss = loss + subject_weight * subject_gap(sim, rec, (mask_F, mask_x), who,
+                                                   model.std[0])
     return loss
 
 
@@ -518,7 +520,8 @@ def subject_gap(sim: tuple[torch.Tensor, torch.Tensor], rec: tuple[torch.Tensor,
     """Mean over the batch's subjects of the squared gap between the simulated and recorded
     mean, over the subject's trials, of each trial's mean |F| (per ``F_scale``) and of its
     mean cart position (per cm). ``sim``/``rec``: (force, position) ``[B, T]``; ``masks``:
-    their ticks; ``who``: each trial's subject. The per-tick losses leave the subjects closer
+    their ticks; ``who``: each trial's subject (or any grouping: ``arange(B)`` compares each
+    trial with its own record). The per-tick losses leave the subjects closer
     together than the panel's (docs/results.md): this asks for each one's level directly."""
     def trial_mean(v: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
         return (v * m).sum(1) / m.sum(1).clamp_min(1.0)
@@ -599,7 +602,8 @@ def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True,
                                 float(store.manifest["D"]), rate,  # the trials' D
                                 [multipliers.get(i) for i in idx], loop,
                                 float(h.rollout_roughness_weight),
-                                float(h.rollout_subject_weight))  # fmt: skip
+                                float(h.rollout_subject_weight),
+                                str(h.rollout_subject_by))  # fmt: skip
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
