@@ -355,8 +355,9 @@ def test_the_between_subject_floor_is_well_posed_from_twelve_subjects(tmp_path):
     from comanip.stages.resolve import resolve_store
 
     shares = {}
-    for n in (6, 12):
-        cfg = comanip.compose([f"panel.n_subjects={n}", f"paths.cache={tmp_path}"])
+    for n, panel in ((6, "six_subjects"), (12, "twelve_subjects")):
+        cfg = comanip.compose([f"panel={panel}", f"paths.cache={tmp_path}"])
+        assert cfg.panel.n_subjects == n
         store = resolve_store(cfg, progress=False, say=lambda *_: None)
         chance = floor_by_chance(data_cells(cfg, store), seed=0)
         assert chance["pairs"] == 18
