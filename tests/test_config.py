@@ -123,6 +123,11 @@ def test_top_level_id_and_seed(compose_cfg):
         ("env.compile_ticks=0", "env.compile_ticks"),
         ("panel.force_limit=[80,60]", "panel.force_limit"),
         ("human=cvae human.rollout_subject_by=cell", "human.rollout_subject_by"),
+        ("human=cvae human.subject_dim=0 human.identity_steps=5", "human.identity_steps"),
+        ("human=cvae human.identity_steps=5 human.identity_candidates=3",
+         "human.identity_candidates"),
+        ("human=cvae human.identity_steps=5 human.identity_episodes=1", "human.identity_episodes"),
+        ("human=cvae human.identity_adaptive=false", "human.identity_adaptive"),
     ],
 )
 def test_invalid_values_fail_with_key(override, key):

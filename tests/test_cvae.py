@@ -12,6 +12,7 @@ from tensordict import TensorDict
 
 import comanip
 from comanip.artifacts.checkpoints import CheckpointError, save_checkpoint
+from comanip.config import ConfigError
 from comanip.humans.cvae import (
     CVAE,
     CVAEHuman,
@@ -462,7 +463,6 @@ def test_the_gain_loop_makes_an_adaptive_trials_gains_again_from_its_motion(smal
 @pytest.mark.parametrize("option", ["adaptive_trials", "recovery_trials"])
 def test_simulated_trials_are_refused_for_recorded_people(tmp_path, small_store, option):
     from comanip.artifacts.store import TrialStore, write_store
-    from comanip.config import ConfigError
     from comanip.stages import fit_human
 
     cfg, store = small_store
@@ -738,11 +738,23 @@ def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkp
     for setting in ("human.rollout_roughness_weight=0.5", "human.rollout_force_weight=0.3",
                     "human.subject_dim=0", "human.subject_init=0.1",
                     "human.rollout_subject_weight=1", "human.rollout_subject_by=trial",
-                    "human.rollout_batches=shuffled"):  # fmt: skip
-        assert key(setting) != cache_path(base, "d"), setting
+                    "human.rollout_batches=shuffled",
+                    "human.identity_steps=10 human.identity_adaptive=false",
+                    "human.identity_steps=10 human.identity_adaptive=false "
+                    "human.identity_episodes=4"):  # fmt: skip
+        assert key(*setting.split()) != cache_path(base, "d"), setting
     # ... at their defaults, out of the key: the people cached before them keep theirs
     assert key("human.rollout_batches=by_length", "human.rollout_subject_weight=0",
-               "human.rollout_subject_by=subject") == cache_path(base, "d")  # fmt: skip
+               "human.rollout_subject_by=subject", "human.identity_steps=0",
+               "human.identity_candidates=12", "human.identity_episodes=8",
+               "human.identity_adaptive=true") == cache_path(base, "d")  # fmt: skip
+    # the identity search under the estimator's gains: the estimator is in its key too
+    searched = key("human.identity_steps=10", f"intent.checkpoint={intent_checkpoint}")
+    assert searched == key("human.identity_steps=10", f"intent.checkpoint={copy}")
+    assert searched != key("human.identity_steps=10", f"intent.checkpoint={other}")
+    # the search's settings are refused without it (they would key one model twice)
+    with pytest.raises(ConfigError, match="identity_steps > 0"):
+        key("human.identity_episodes=4")
 
 
 def test_the_fixed_gain_person_keeps_the_key_it_was_cached_under():

@@ -499,9 +499,16 @@ def fit_settings(cfg: DictConfig) -> dict:
     return section_key(cfg, "human")
 
 
+def under_estimator_gains(human: DictConfig) -> bool:
+    """Does the fit simulate the panel under the estimator's gains (its adaptive trials, or the
+    identity search's adaptive cells)? Then the estimator is part of what it was fitted on."""
+    searched = int(human.get("identity_steps", 0)) > 0 and bool(human.get("identity_adaptive"))
+    return int(human.get("adaptive_trials", 0)) > 0 or searched
+
+
 def cache_path(cfg: DictConfig, data_hash: str) -> Path:
     parts = {"data": data_hash, "fit": fit_settings(cfg)}
-    if int(cfg.human.adaptive_trials) > 0:  # its data also holds the panel under these gains
+    if under_estimator_gains(cfg.human):  # its data also holds the panel under these gains
         parts["adaptive"] = adaptive_key(cfg)
         if float(cfg.human.gain_tau) > 0:  # ... whose changing gain it perceives with a lag
             parts["adaptive"]["gain_tau"] = float(cfg.human.gain_tau)
@@ -509,6 +516,8 @@ def cache_path(cfg: DictConfig, data_hash: str) -> Path:
         parts["recovery"] = {k: section_key(cfg, k) for k in ("panel", "plant", "task", "source")}
         if shield := changed_fields(cfg, "safety"):  # their shield, when not the default
             parts["recovery"]["safety"] = shield
+    if int(cfg.human.identity_steps) > 0:  # its subjects searched in simulation: on what
+        parts["identity"] = {k: section_key(cfg, k) for k in ("panel", "plant", "task", "source")}
     key = digest(parts)
     return Path(cfg.paths.cache) / "human" / f"cvae-{key}.pt"
 
@@ -689,6 +698,15 @@ class CVAEHumanConfig:
     # shuffled (drawn at random each epoch): a subject's mean over trials picked by their
     # length is not its mean, so the subject term above wants shuffled
     rollout_batches: str = field(default="by_length", metadata=KEY_UNLESS_DEFAULT)
+    # identity calibration after the closed loop (ours, docs/models.md): the decoder frozen,
+    # each training subject's vector searched so that its simulated trial means at the fixed
+    # gains match its own training trials' (comanip.stages.identity); steps, 0: off
+    identity_steps: int = field(default=0, metadata=KEY_UNLESS_DEFAULT)
+    identity_candidates: int = field(default=12, metadata=KEY_UNLESS_DEFAULT)  # a subject's, a step
+    identity_episodes: int = field(default=8, metadata=KEY_UNLESS_DEFAULT)  # a candidate's, a cell
+    # ... also against each subject under the estimator's gains (ANN-only, random multipliers):
+    # the fixed-gain cells alone leave the people free where layer two acts
+    identity_adaptive: bool = field(default=True, metadata=KEY_UNLESS_DEFAULT)
     # adaptive-gain trials added to the fixed-gain data (ours, docs/models.md): each subject of
     # the store's panel this many times per ID under ANN-only and under random multipliers
     # (the estimator's gains, which layer two acts on); 0: the fixed-gain protocol alone
@@ -746,6 +764,18 @@ class CVAEHumanConfig:
         require_positive(self, "xi_lambda")
         require(0 < self.train_fraction < 1, "train_fraction", "must be in (0, 1)")
         require(self.subject_dim >= 0, "subject_dim", "must be >= 0")
+        require(self.identity_steps >= 0, "identity_steps", "must be >= 0 (0: off)")
+        require(self.identity_steps == 0 or self.subject_dim > 0, "identity_steps",
+                "calibrates subject identity: needs human.subject_dim > 0")  # fmt: skip
+        for name, default in (("identity_candidates", 12), ("identity_episodes", 8),
+                              ("identity_adaptive", True)):  # fmt: skip
+            # (they key the fit when changed: without the search, another key for one model)
+            require(self.identity_steps > 0 or getattr(self, name) == default, name,
+                    "sets the identity search: only with human.identity_steps > 0")  # fmt: skip
+        require(self.identity_candidates >= 4, "identity_candidates",
+                "must be >= 4 (the best quarter, at least two, leads the search)")  # fmt: skip
+        require(self.identity_episodes >= 2, "identity_episodes",
+                "must be >= 2 (a mean's variance needs two episodes)")  # fmt: skip
         require(self.subject_init > 0, "subject_init", "must be > 0")
         require(self.subject_scale >= 0, "subject_scale", "must be >= 0 (0: the average person)")
         require(self.subject in ("random", "panel") or str(self.subject).isdigit(), "subject",

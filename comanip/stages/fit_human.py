@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import logging
 import shutil
+import tempfile
 import warnings
 from pathlib import Path
 
@@ -67,6 +68,7 @@ from comanip.sim.task import zone_width
 from comanip.stages.collect import panel_config
 from comanip.stages.fidelity import FLOORS, RECOVERY_LIMIT
 from comanip.stages.fidelity import report as adaptive_report
+from comanip.stages.identity import calibrate
 from comanip.utils import EarlyStopping, seed_everything, write_json
 
 log = logging.getLogger(__name__)
@@ -291,6 +293,11 @@ def fit_model(
     if int(h.rollout_epochs) > 0:
         rollout_history = finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress,
                                                subj, rate, multipliers)  # fmt: skip
+    identity_history = []
+    if int(h.identity_steps) > 0:
+        scratch = Path(cache_to).parent if cache_to is not None else None
+        identity_history = calibrate_identity(cfg, model, store, train_idx, index, scratch,
+                                              progress)  # fmt: skip
     model.eval()
     with torch.no_grad():
         v_recon, v_kl = losses(model, [seqs[i] for i in val_idx], [ids[i] for i in val_idx],
@@ -308,6 +315,7 @@ def fit_model(
         "data_hash": store.data_hash,
         "history": history,
         "rollout_history": rollout_history,
+        "identity_history": identity_history,
     }
     manifest = fit_manifest(cfg, model, store, metrics)
     if model.subjects is not None:  # whose vector is which (store subject ids, by index)
@@ -612,6 +620,126 @@ def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True,
         history.append({"epoch": epoch, "rollout_loss": total / len(train_idx)})
     model.eval()
     return history
+
+
+# --------------------------------------------------------------------------- identity
+Cell = tuple[str, int]  # (a fixed gain or an adaptive controller, ID)
+# what the search compares: at a fixed gain the between-subject floor's measures, under the
+# estimator's gains the adaptive floors' (comanip.stages.fidelity); NaN where a cell has none
+IDENTITY_MEASURES = (*COMPARED, *(k for k in FLOORS if k not in COMPARED))
+TIMES = ("movement_time", "completion_time")  # never reached: the whole time limit
+TARGET_EPISODES = 20  # per subject and adaptive cell, the panel's people simulated
+
+
+def identity_targets(cfg: DictConfig, store: TrialStore, train_idx: list[int],
+                     index: dict) -> tuple[list[Cell], np.ndarray, np.ndarray]:  # fmt: skip
+    """The cells the search compares (fixed gains by ID, then with ``human.identity_adaptive``
+    ANN-only and random multipliers at each ID); each training subject's (``index``: store
+    subject -> its vector's row) means there [S, cells, measures]: at a fixed gain over its
+    training trials, under adaptive gains over the store's panel simulated (as the fit's
+    adaptive trials are); and the between-subject sd of those means [cells, measures]."""
+    train = set(train_idx)
+    per = [t for t in trial_metrics(store, cfg)
+           if t["trial"] in train and t["condition"] in FIXED]  # fmt: skip
+    cells = sorted({(t["condition"], t["id"]) for t in per},
+                   key=lambda c: (c[1], FIXED.index(c[0])))  # fmt: skip
+    targets = np.full((len(index), len(cells), len(IDENTITY_MEASURES)), np.nan)
+    for subject, k in index.items():
+        for j, (gain, fid) in enumerate(cells):
+            rows = [t for t in per
+                    if (t["subject"], t["condition"], t["id"]) == (subject, gain, fid)]
+            targets[k, j, : len(COMPARED)] = [_mean(rows, m) for m in COMPARED]
+    if bool(cfg.human.identity_adaptive):
+        _require_synthetic(store, "identity_adaptive", "under adaptive gains")
+        adaptive = [(c, fid) for fid in FITTS_IDS for c in ADAPTIVE_CONTROLLERS]
+        order = [subject for subject, _ in sorted(index.items(), key=lambda kv: kv[1])]
+        means, _ = cell_means(panel_config(cfg), adaptive, order, TARGET_EPISODES,
+                              int(cfg.source.seed) + 11, cfg.intent)  # fmt: skip
+        cells, targets = cells + adaptive, np.concatenate([targets, means], 1)
+    with warnings.catch_warnings():  # a measure a cell does not compare has no sd: NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return cells, targets, np.nanstd(targets, axis=0, ddof=1)
+
+
+def calibrate_identity(cfg: DictConfig, model, store: TrialStore, train_idx: list[int],
+                       index: dict, scratch: Path | None,
+                       progress: bool = True) -> list[dict]:  # fmt: skip
+    """``human.identity_steps`` (comanip.stages.identity): the training subjects' vectors
+    searched anew, the decoder frozen, against each subject's means in the cells of
+    ``identity_targets``, and written into ``model``. The candidates are simulated as the
+    training subjects of a checkpoint in ``scratch`` (the cache's folder; removed after)."""
+    h = cfg.human
+    if len(index) < 2:
+        raise ConfigError("human.identity_steps", "needs two or more training subjects: "
+                          "their spread is the search's unit")  # fmt: skip
+    cells, targets, scale = identity_targets(cfg, store, train_idx, index)
+    with tempfile.TemporaryDirectory(prefix=".identity.", dir=scratch) as tmp:
+        path = Path(tmp) / "candidates.pt"
+        human = as_panel(cfg).human
+        human.checkpoint = str(path)
+        candidates_cfg = derive(cfg, human=human)
+
+        def evaluate(vectors: torch.Tensor, episodes: int, step: int):
+            save_candidates(cfg, model, store, vectors, path)
+            return cell_means(candidates_cfg, cells, list(range(len(vectors))), episodes,
+                              int(h.fit_seed) + 1000 * (step + 1), cfg.intent)  # fmt: skip
+
+        found, history = calibrate(model.subjects.weight.detach().clone(), targets, scale,
+                                   evaluate, int(h.identity_steps), int(h.identity_candidates),
+                                   int(h.identity_episodes), int(h.fit_seed), progress)  # fmt: skip
+    with torch.no_grad():
+        model.subjects.weight.copy_(found)
+    return history
+
+
+def save_candidates(cfg: DictConfig, model, store: TrialStore, vectors: torch.Tensor,
+                    path: Path) -> None:  # fmt: skip
+    """``model`` with ``vectors`` as its subjects (one a row), as a checkpoint at ``path``."""
+    state = {**model.state_dict(), "subjects.weight": vectors.detach().clone()}
+    manifest = fit_manifest(cfg, model, store, {"val_recon_rmse_N": float("nan")})
+    manifest["subjects"] = list(range(len(vectors)))
+    save_checkpoint(path, "human", state, manifest)
+
+
+def cell_means(cfg: DictConfig, cells: list[Cell], people: list, episodes: int, seed: int,
+               intent: DictConfig) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """``cfg``'s person simulated as each of ``people`` (the env's subjects) ``episodes``
+    times per cell (``intent``: the estimator of the adaptive cells): the means of
+    ``IDENTITY_MEASURES`` and the variances of those means, [people, cells, measures]."""
+    means = np.full((len(people), len(cells), len(IDENTITY_MEASURES)), np.nan)
+    variances = np.full_like(means, np.nan)
+    reset = {"subject": torch.tensor([p for p in people for _ in range(episodes)])}
+    for j, (kind, fid) in enumerate(cells):
+        values = _cell_values(cfg, kind, fid, reset, seed + j, intent)
+        for i in range(len(people)):
+            mine = values[i * episodes : (i + 1) * episodes]
+            means[i, j] = mine.mean(0)
+            variances[i, j] = mine.var(0, ddof=1) / len(mine)
+    return means, variances
+
+
+def _cell_values(cfg: DictConfig, kind: str, fitts_id: int, reset: dict, seed: int,
+                 intent: DictConfig) -> np.ndarray:  # fmt: skip
+    """Each episode's ``IDENTITY_MEASURES`` [episodes, measures] at a fixed gain (``kind``
+    in FIXED) or under the estimator's gains (ANN-only, or a random multiplier a decision)."""
+    if kind in FIXED:
+        sim_cfg = derive(cfg, agent=FixedAgentConfig(gain=kind), id=int(fitts_id),
+                         intent=NoIntentConfig(window=int(cfg.intent.window)))  # fmt: skip
+        policy, used = None, COMPARED
+    else:
+        sim_cfg = derive(cfg, agent=AnnAgentConfig(), intent=switched_on(intent),
+                         id=int(fitts_id))  # fmt: skip
+        policy = (RandomPolicy(len(sim_cfg.env.multipliers), seed) if kind == "random"
+                  else make_policy(sim_cfg))  # fmt: skip
+        used = tuple(FLOORS)
+    n = len(reset["subject"])
+    eps = run_episodes(sim_cfg, n, seed=seed, policy=policy, reset=reset, progress=False)
+    values = np.array([[r[k] if k in used else np.nan for k in IDENTITY_MEASURES]
+                       for r in measure(sim_cfg, eps)], dtype=float)  # fmt: skip
+    for k in set(TIMES) & set(used):
+        col = IDENTITY_MEASURES.index(k)
+        values[:, col] = np.nan_to_num(values[:, col], nan=float(cfg.task.time_limit))
+    return values
 
 
 # --------------------------------------------------------------------------- fidelity

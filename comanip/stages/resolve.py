@@ -84,8 +84,9 @@ def _recorded_people_only(cfg: DictConfig, store: TrialStore) -> None:
 
 def _uses_estimator(cfg: DictConfig) -> bool:
     """The estimator runs in the env, or its gains made part of the learned person's data
-    (``human.adaptive_trials``; the same fit settings whether ``intent`` is on or not)."""
-    learns_adaptive = cvae.learned(cfg) and int(cfg.human.get("adaptive_trials", 0)) > 0
+    (``human.adaptive_trials``, the identity search's adaptive cells; the same fit settings
+    whether ``intent`` is on or not)."""
+    learns_adaptive = cvae.learned(cfg) and cvae.under_estimator_gains(cfg.human)
     return cfg.intent.kind == "ann" or learns_adaptive
 
 

@@ -1,0 +1,150 @@
+"""Identity calibration (comanip.stages.identity): the search, its error, and the fit's step."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+import comanip
+from comanip.config import ConfigError
+from comanip.stages.identity import calibrate, squared_error
+
+CELLS, MEASURES, DIM = 6, 3, 3
+
+
+def _people(seed: int):
+    """A known person map: vectors -> cell means through a fixed smooth nonlinearity, with the
+    simulated means' noise shrinking with the episodes (sd 0.1 an episode)."""
+    gen = torch.Generator().manual_seed(seed)
+    W = torch.randn(CELLS * MEASURES, DIM, generator=gen)
+    noise = np.random.default_rng(seed)
+
+    def exact(v: torch.Tensor) -> np.ndarray:
+        return torch.tanh(0.5 * v @ W.T).reshape(len(v), CELLS, MEASURES).double().numpy()
+
+    def evaluate(v: torch.Tensor, episodes: int, step: int):
+        var = np.full((len(v), CELLS, MEASURES), 0.1**2 / episodes)
+        return exact(v) + noise.normal(0, np.sqrt(var)), var
+
+    return exact, evaluate
+
+
+def test_the_search_finds_each_subjects_vector_from_its_cell_means():
+    exact, evaluate = _people(0)
+    truth = torch.randn(5, DIM, generator=torch.Generator().manual_seed(1))
+    targets = exact(truth)
+    scale = targets.std(0, ddof=1)
+    start = truth.mean(0) + 0.3 * (truth - truth.mean(0))  # compressed towards the average
+    before = squared_error(exact(start), 0.0, targets, scale)
+    found, history = calibrate(start, targets, scale, evaluate, steps=25, candidates=12,
+                               episodes=8, seed=0, progress=False)  # fmt: skip
+    after = squared_error(exact(found), 0.0, targets, scale)
+    assert len(history) == 25 and all(np.isfinite(h["error"]) for h in history)
+    assert after.sum() < 0.05 * before.sum()
+    assert (after < before).all()  # every subject, not the sum alone
+    # the spread between subjects comes back with them (what the floor compares)
+    ratio = exact(found).std(0, ddof=1) / scale
+    assert np.all(np.abs(ratio - 1) < 0.3)
+
+
+def test_the_search_is_seeded():
+    exact, _ = _people(2)
+    truth = torch.randn(4, DIM, generator=torch.Generator().manual_seed(3))
+    targets = exact(truth)
+    runs = [calibrate(torch.zeros(4, DIM) + 0.1 * truth, targets, targets.std(0, ddof=1),
+                      _people(2)[1], steps=3, candidates=4, episodes=2, seed=5,
+                      progress=False)[0] for _ in range(2)]  # fmt: skip
+    assert torch.equal(runs[0], runs[1])
+
+
+def test_the_error_does_not_reward_a_quieter_person():
+    """The squared gap of a noisy mean overstates the true gap by the mean's variance; less that
+    variance, a person at the target scores ~0 however noisy, and a quiet one beside it that is
+    off scores worse."""
+    rng = np.random.default_rng(0)
+    target, scale = np.zeros((1, CELLS, MEASURES)), np.ones((CELLS, MEASURES))
+    noisy_var, quiet_var, off = 0.5, 0.01, 0.3
+    draws = 4000
+    noisy = rng.normal(0, np.sqrt(noisy_var), (draws, CELLS, MEASURES))
+    quiet = off + rng.normal(0, np.sqrt(quiet_var), (draws, CELLS, MEASURES))
+    raw = [squared_error(x, 0.0, target, scale).mean() for x in (noisy, quiet)]
+    fair = [squared_error(x, v, target, scale).mean()
+            for x, v in ((noisy, noisy_var), (quiet, quiet_var))]  # fmt: skip
+    assert raw[0] > raw[1]  # the raw error prefers the quiet, wrong person
+    assert fair[0] < fair[1]  # less the variance it prefers the right one
+    assert abs(fair[0]) < 0.05 * CELLS * MEASURES * noisy_var
+
+
+# a small fit, and trials cut at 8 s: an untrained person seldom parks, and every candidate's
+# episode would otherwise run the whole 15 s
+BASE = ["human=cvae", "source.sessions=1", "human.epochs=1", "human.rollout_epochs=0",
+        "human.adaptive_trials=0", "human.recovery_trials=0", "human.rollout_gain=replay",
+        "task.time_limit=8"]
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory, intent_checkpoint):
+    """A one-session store of the six panel subjects, its reward scalers (the env scores its
+    episodes) and an estimator, resolved as a command resolves them."""
+    from comanip.stages.resolve import prepare, resolve_store
+
+    cache = tmp_path_factory.mktemp("cache")
+    given = [*BASE, f"paths.cache={cache}", f"intent.checkpoint={intent_checkpoint}"]
+    cfg = prepare(comanip.compose(given), skip=("human", "intent", "agent"), say=lambda *_: None)
+    store = resolve_store(cfg, progress=False, say=lambda *_: None)
+    return [*given, f"reward.scalers={cfg.reward.scalers}"], store
+
+
+def test_the_search_compares_fixed_gain_trials_and_the_panel_under_adaptive_gains(small):
+    from comanip.stages.fit_human import FLOORS, IDENTITY_MEASURES, identity_targets, split
+
+    given, store = small
+    cfg = comanip.compose([*given, "human.identity_steps=1"])
+    fixed = [i for i, t in enumerate(store.trials) if t["condition"] in ("min", "nom", "max")]
+    train, _ = split(fixed, 0.8, 0)
+    index = {s: k for k, s in enumerate(sorted({t["subject"] for t in store.trials}))}
+    cells, targets, scale = identity_targets(cfg, store, train, index)
+    assert cells[:6] == [(g, i) for i in (4, 6) for g in ("min", "nom", "max")]
+    assert cells[6:] == [(c, i) for i in (4, 6) for c in ("ann", "random")]
+    used = {"fixed": {"F_ave", "movement_time", "effort"}, "adaptive": set(FLOORS)}
+    for j, (kind, _) in enumerate(cells):
+        mine = used["fixed" if kind in ("min", "nom", "max") else "adaptive"]
+        for m, name in enumerate(IDENTITY_MEASURES):
+            # (a subject with no training trial in a cell has no target there)
+            assert np.isfinite(targets[:, j, m]).sum() >= (5 if name in mine else 0), (kind, name)
+            assert np.isfinite(targets[:, j, m]).any() == (name in mine), (kind, name)
+            assert (scale[j, m] > 0) == (name in mine)  # the subjects differ where compared
+    assert targets.shape == (6, 10, len(IDENTITY_MEASURES))
+    fixed_only = comanip.compose([*given, "human.identity_steps=1",
+                                  "human.identity_adaptive=false"])  # fmt: skip
+    assert identity_targets(fixed_only, store, train, index)[0] == cells[:6]
+
+
+def test_the_fit_calibrates_the_subjects_and_leaves_nothing_in_the_cache(small, tmp_path):
+    from comanip.stages.fit_human import fit_model
+
+    given, store = small
+    plain, _ = fit_model(comanip.compose(given), store, progress=False)
+    steps = ["human.identity_steps=2", "human.identity_candidates=4", "human.identity_episodes=2"]
+    out = tmp_path / "human" / "calibrated.pt"
+    out.parent.mkdir()
+    model, metrics = fit_model(comanip.compose([*given, *steps]), store, cache_to=out,
+                               progress=False)  # fmt: skip
+    assert [h["step"] for h in metrics["identity_history"]] == [0, 1]
+    assert all(np.isfinite(h["error"]) and h["best"] <= h["error"]
+               for h in metrics["identity_history"])  # fmt: skip
+    moved = model.subjects.weight.detach()
+    assert not torch.equal(moved, plain.subjects.weight.detach())  # the vectors were searched
+    # ... and nothing else: the decoder is the one the closed loop left
+    same = {k: v for k, v in model.state_dict().items() if k != "subjects.weight"}
+    assert all(torch.equal(v, plain.state_dict()[k]) for k, v in same.items())
+    assert sorted(p.name for p in out.parent.iterdir()) == ["calibrated.json", "calibrated.pt"]
+
+
+def test_a_person_of_one_subject_cannot_be_calibrated(tmp_path):
+    from comanip.stages.fit_human import calibrate_identity
+
+    cfg = comanip.compose(["human=cvae", "human.identity_steps=1"])
+    with pytest.raises(ConfigError, match="two or more"):
+        calibrate_identity(cfg, None, None, [], {"0": 0}, tmp_path, progress=False)
