@@ -767,9 +767,9 @@ class CVAEHumanConfig:
         require(self.identity_steps >= 0, "identity_steps", "must be >= 0 (0: off)")
         require(self.identity_steps == 0 or self.subject_dim > 0, "identity_steps",
                 "calibrates subject identity: needs human.subject_dim > 0")  # fmt: skip
-        for name, default in (("identity_candidates", 12), ("identity_episodes", 8),
-                              ("identity_adaptive", True)):  # fmt: skip
+        for name in ("identity_candidates", "identity_episodes", "identity_adaptive"):
             # (they key the fit when changed: without the search, another key for one model)
+            default = type(self).__dataclass_fields__[name].default
             require(self.identity_steps > 0 or getattr(self, name) == default, name,
                     "sets the identity search: only with human.identity_steps > 0")  # fmt: skip
         require(self.identity_candidates >= 4, "identity_candidates",

@@ -1,6 +1,6 @@
 """Identity calibration (ours, docs/models.md): the training subjects' vectors searched anew,
-the decoder frozen, so that each simulated subject's means at the fixed gains match its own
-records' (``human.identity_steps``).
+the decoder frozen, so that each simulated subject's means at the fixed gains (and, with
+``human.identity_adaptive``, under the estimator's gains) match its own (``human.identity_steps``).
 
 The fit learns identity from ticks (teacher forcing, then the closed loop's per-tick errors),
 and a subject's level over whole trials is what those losses blur: the learned subjects come
