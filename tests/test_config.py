@@ -128,6 +128,8 @@ def test_top_level_id_and_seed(compose_cfg):
          "human.identity_candidates"),
         ("human=cvae human.identity_steps=5 human.identity_episodes=1", "human.identity_episodes"),
         ("human=cvae human.identity_adaptive=false", "human.identity_adaptive"),
+        ("human=cvae human.identity_target=spread", "human.identity_target"),
+        ("human=cvae human.identity_steps=5 human.identity_target=mean", "human.identity_target"),
     ],
 )
 def test_invalid_values_fail_with_key(override, key):

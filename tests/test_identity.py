@@ -8,7 +8,7 @@ import torch
 
 import comanip
 from comanip.config import ConfigError
-from comanip.stages.identity import calibrate, squared_error
+from comanip.stages.identity import calibrate, spread_targets, squared_error
 
 CELLS, MEASURES, DIM = 6, 3, 3
 
@@ -46,6 +46,42 @@ def test_the_search_finds_each_subjects_vector_from_its_cell_means():
     # the spread between subjects comes back with them (what the floor compares)
     ratio = exact(found).std(0, ddof=1) / scale
     assert np.all(np.abs(ratio - 1) < 0.3)
+
+
+def test_spread_targets_keep_the_models_level_and_the_panels_differences():
+    """``identity_target=spread``: a model whose people all push too hard (a bias the vectors
+    could only hide by moving every person) is asked to spread them as the panel's around its
+    own average; matched on level instead, the search moves that average."""
+    exact, evaluate = _people(4)
+    bias = 0.2
+
+    def biased(v: torch.Tensor, episodes: int, step: int):
+        means, var = evaluate(v, episodes, step)
+        return means + bias, var
+
+    truth = torch.randn(6, DIM, generator=torch.Generator().manual_seed(5))
+    panel = exact(truth)
+    panel[:, 0, 1] = np.nan  # a measure a cell does not compare stays unmatched
+    start = truth.mean(0) + 0.3 * (truth - truth.mean(0))  # too close together
+    level = exact(start) + bias
+    targets = spread_targets(panel, level)
+    kept = np.isfinite(panel[0])
+    assert np.isnan(targets[:, 0, 1]).all()
+    assert np.allclose(targets.mean(0)[kept], level.mean(0)[kept])
+    assert np.allclose(targets - targets.mean(0), panel - panel.mean(0), equal_nan=True)
+    scale = np.nanstd(panel, 0, ddof=1)
+
+    def search(goal):
+        found, _ = calibrate(start, goal, scale, biased, steps=25, candidates=12, episodes=8,
+                             seed=0, progress=False)  # fmt: skip
+        mine = exact(found) + bias
+        return np.std(mine, 0, ddof=1)[kept] / scale[kept], (mine - level).mean(0)[kept]
+
+    ratio, shift = search(targets)
+    assert np.all(np.abs(ratio - 1) < 0.3)  # the panel's spread ...
+    assert np.median(np.abs(shift) / scale[kept]) < 0.3  # ... around the model's average
+    _, moved = search(panel)
+    assert np.median(np.abs(moved) / scale[kept]) > 2 * np.median(np.abs(shift) / scale[kept])
 
 
 def test_the_search_is_seeded():

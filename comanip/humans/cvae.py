@@ -48,6 +48,7 @@ CHANNELS = ("F_h", "v", "G_H", "d2t")
 ROLLOUT_GAINS = ("replay", "estimator")  # an adaptive trial's gain in the closed-loop fine-tuning
 ROLLOUT_BATCHES = ("by_length", "shuffled")  # how its trials are grouped into batches
 ROLLOUT_SUBJECT_BY = ("subject", "trial")  # whose level the subject term asks for
+IDENTITY_TARGETS = ("level", "spread")  # what the identity search matches a subject on
 SHAPE_KEYS = (
     "window",
     "channels",
@@ -707,6 +708,10 @@ class CVAEHumanConfig:
     # ... also against each subject under the estimator's gains (ANN-only, random multipliers):
     # the fixed-gain cells alone leave the people free where layer two acts
     identity_adaptive: bool = field(default=True, metadata=KEY_UNLESS_DEFAULT)
+    # ... what each subject is matched on: level (its own means) or spread (its means less the
+    # panel's, added to the model's own: the people spread as the panel's around the level the
+    # fit gave them, which the search then leaves where it was)
+    identity_target: str = field(default="level", metadata=KEY_UNLESS_DEFAULT)
     # adaptive-gain trials added to the fixed-gain data (ours, docs/models.md): each subject of
     # the store's panel this many times per ID under ANN-only and under random multipliers
     # (the estimator's gains, which layer two acts on); 0: the fixed-gain protocol alone
@@ -767,7 +772,10 @@ class CVAEHumanConfig:
         require(self.identity_steps >= 0, "identity_steps", "must be >= 0 (0: off)")
         require(self.identity_steps == 0 or self.subject_dim > 0, "identity_steps",
                 "calibrates subject identity: needs human.subject_dim > 0")  # fmt: skip
-        for name in ("identity_candidates", "identity_episodes", "identity_adaptive"):
+        require(self.identity_target in IDENTITY_TARGETS, "identity_target",
+                f"one of {', '.join(IDENTITY_TARGETS)}, got '{self.identity_target}'")
+        for name in ("identity_candidates", "identity_episodes", "identity_adaptive",
+                     "identity_target"):  # fmt: skip
             # (they key the fit when changed: without the search, another key for one model)
             default = type(self).__dataclass_fields__[name].default
             require(self.identity_steps > 0 or getattr(self, name) == default, name,

@@ -68,7 +68,7 @@ from comanip.sim.task import zone_width
 from comanip.stages.collect import panel_config
 from comanip.stages.fidelity import FLOORS, RECOVERY_LIMIT
 from comanip.stages.fidelity import report as adaptive_report
-from comanip.stages.identity import calibrate
+from comanip.stages.identity import calibrate, spread_targets
 from comanip.utils import EarlyStopping, seed_everything, write_json
 
 log = logging.getLogger(__name__)
@@ -684,7 +684,12 @@ def calibrate_identity(cfg: DictConfig, model, store: TrialStore, train_idx: lis
             return cell_means(candidates_cfg, cells, list(range(len(vectors))), episodes,
                               int(h.fit_seed) + 1000 * (step + 1), cfg.intent)  # fmt: skip
 
-        found, history = calibrate(model.subjects.weight.detach().clone(), targets, scale,
+        start = model.subjects.weight.detach().clone()
+        if h.identity_target == "spread":  # around the model's own level, measured on the
+            # start with 4x the episodes (a third of a step): its noise would shift every target
+            level = evaluate(start, 4 * int(h.identity_episodes), -1)[0]
+            targets = spread_targets(targets, level)
+        found, history = calibrate(start, targets, scale,
                                    evaluate, int(h.identity_steps), int(h.identity_candidates),
                                    int(h.identity_episodes), int(h.fit_seed), progress)  # fmt: skip
     with torch.no_grad():

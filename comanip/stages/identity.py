@@ -12,6 +12,7 @@ between-subject sd. The search is derivative-free because movement time has no g
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 
 import numpy as np
@@ -37,6 +38,16 @@ def squared_error(means: np.ndarray, variances: np.ndarray, targets: np.ndarray,
     expectation is the true gap). ``means``, ``variances`` [..., cells, measures]."""
     gap = (means - targets) ** 2 - variances
     return np.nansum(gap / scale**2, axis=(-2, -1))
+
+
+def spread_targets(targets: np.ndarray, start_means: np.ndarray) -> np.ndarray:
+    """``human.identity_target=spread``: each subject's targets [S, cells, measures] less the
+    panel's mean over subjects, added to the mean of the starting vectors' simulated means
+    (``start_means``, alike). The people are then asked to differ as the panel's do while their
+    average stays where the fit put it: its level under gains the targets do not cover."""
+    with warnings.catch_warnings():  # a measure a cell does not compare: NaN throughout
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return targets - np.nanmean(targets, 0) + np.nanmean(start_means, 0)
 
 
 def calibrate(start: torch.Tensor, targets: np.ndarray, scale: np.ndarray, evaluate: Evaluate,
