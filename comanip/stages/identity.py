@@ -8,6 +8,9 @@ out too close to one another in some cells and too far apart in others (docs/res
 Here each subject's vector is moved by a cross-entropy search on what the floor compares, its
 trial means (F_ave, movement time, effort) in every fixed-gain cell, in units of the panel's
 between-subject sd. The search is derivative-free because movement time has no gradient.
+With ``human.identity_target=spread`` the targets are each subject's differences from the
+panel's mean, around the model's own (``spread_targets``): the floor compares spreads, and
+the fit's level is left where it was.
 """
 
 from __future__ import annotations
