@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -158,7 +160,7 @@ def test_the_search_compares_fixed_gain_trials_and_the_panel_under_adaptive_gain
 
 
 def test_the_fit_calibrates_the_subjects_and_leaves_nothing_in_the_cache(small, tmp_path):
-    from comanip.stages.fit_human import fit_model
+    from comanip.stages.fit_human import calibrate_identity, fit_model, split
 
     given, store = small
     plain, _ = fit_model(comanip.compose(given), store, progress=False)
@@ -176,6 +178,20 @@ def test_the_fit_calibrates_the_subjects_and_leaves_nothing_in_the_cache(small, 
     same = {k: v for k, v in model.state_dict().items() if k != "subjects.weight"}
     assert all(torch.equal(v, plain.state_dict()[k]) for k, v in same.items())
     assert sorted(p.name for p in out.parent.iterdir()) == ["calibrated.json", "calibrated.pt"]
+    # matched on spread (the search alone, on the plain fit): the start measured first, then
+    # the same search on shifted targets
+    spread = copy.deepcopy(plain)
+    fixed = [i for i, t in enumerate(store.trials) if t["condition"] in ("min", "nom", "max")]
+    index = {s: k for k, s in enumerate(sorted({t["subject"] for t in store.trials}))}
+    spread_cfg = comanip.compose([*given, *steps, "human.identity_target=spread",
+                                  "human.identity_adaptive=false"])  # the fixed-gain cells: quick
+    history = calibrate_identity(spread_cfg,
+                                 spread, store, split(fixed, 0.8, 0)[0], index, tmp_path,
+                                 progress=False)  # fmt: skip
+    assert len(history) == 2 and all(np.isfinite(h["error"]) for h in history)
+    assert not torch.equal(spread.subjects.weight, plain.subjects.weight)
+    assert not torch.equal(spread.subjects.weight, moved)  # other targets, another search
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["human"]  # its scratch removed
 
 
 def test_a_person_of_one_subject_cannot_be_calibrated(tmp_path):
