@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import copy
-
 import numpy as np
 import pytest
 import torch
@@ -48,6 +46,27 @@ def test_the_search_finds_each_subjects_vector_from_its_cell_means():
     # the spread between subjects comes back with them (what the floor compares)
     ratio = exact(found).std(0, ddof=1) / scale
     assert np.all(np.abs(ratio - 1) < 0.3)
+
+
+def test_a_coordinate_that_starts_at_zero_for_everyone_is_searched_in_its_own_units():
+    """The latent offsets (``human.identity_latent``) start at zero for every subject: no
+    spread to take the search's unit from, so the search is given it (``units``)."""
+    exact, evaluate = _people(2)
+    truth = torch.randn(5, DIM, generator=torch.Generator().manual_seed(3))
+    targets = exact(truth)
+    scale = targets.std(0, ddof=1)
+    start = truth.clone()
+    start[:, -1] = 0.0  # the last coordinate unknown, the same for all
+    before = squared_error(exact(start), 0.0, targets, scale).sum()
+    run = {"targets": targets, "scale": scale, "evaluate": evaluate, "steps": 20,
+           "candidates": 12, "episodes": 8, "seed": 0, "progress": False}
+    units = start.std(0)
+    units[-1] = 1.0
+    found, _ = calibrate(start, units=units, **run)
+    stuck, _ = calibrate(start, **run)  # its unit taken from a spread of zero: it barely moves
+    assert squared_error(exact(found), 0.0, targets, scale).sum() < 0.2 * before
+    assert (stuck[:, -1].abs() < 0.05).all() and found[:, -1].std() > 0.3
+    torch.testing.assert_close(found[:, -1], truth[:, -1], atol=0.25, rtol=0)
 
 
 def test_spread_targets_keep_the_models_level_and_the_panels_differences():
@@ -160,6 +179,7 @@ def test_the_search_compares_fixed_gain_trials_and_the_panel_under_adaptive_gain
 
 
 def test_the_fit_calibrates_the_subjects_and_leaves_nothing_in_the_cache(small, tmp_path):
+    from comanip.humans.cvae import build, fit_settings
     from comanip.stages.fit_human import calibrate_identity, fit_model, split
 
     given, store = small
@@ -178,19 +198,27 @@ def test_the_fit_calibrates_the_subjects_and_leaves_nothing_in_the_cache(small, 
     same = {k: v for k, v in model.state_dict().items() if k != "subjects.weight"}
     assert all(torch.equal(v, plain.state_dict()[k]) for k, v in same.items())
     assert sorted(p.name for p in out.parent.iterdir()) == ["calibrated.json", "calibrated.pt"]
-    # matched on spread (the search alone, on the plain fit): the start measured first, then
-    # the same search on shifted targets
-    spread = copy.deepcopy(plain)
+    # matched on spread, with a latent offset per subject (the search alone, on the plain fit
+    # given its zero offsets): the start measured first, then the same search on shifted
+    # targets over the vectors and the offsets
+    spread_cfg = comanip.compose([*given, *steps, "human.identity_target=spread",
+                                  "human.identity_adaptive=false",  # the fixed-gain cells: quick
+                                  "human.identity_latent=true"])  # fmt: skip
+    spread = build(fit_settings(spread_cfg), 6)
+    assert spread.load_state_dict(plain.state_dict(), strict=False).missing_keys == [
+        "latents.weight"]  # fmt: skip
     fixed = [i for i, t in enumerate(store.trials) if t["condition"] in ("min", "nom", "max")]
     index = {s: k for k, s in enumerate(sorted({t["subject"] for t in store.trials}))}
-    spread_cfg = comanip.compose([*given, *steps, "human.identity_target=spread",
-                                  "human.identity_adaptive=false"])  # the fixed-gain cells: quick
     history = calibrate_identity(spread_cfg,
                                  spread, store, split(fixed, 0.8, 0)[0], index, tmp_path,
                                  progress=False)  # fmt: skip
     assert len(history) == 2 and all(np.isfinite(h["error"]) for h in history)
     assert not torch.equal(spread.subjects.weight, plain.subjects.weight)
     assert not torch.equal(spread.subjects.weight, moved)  # other targets, another search
+    offsets = spread.latents.weight.detach()
+    assert offsets.abs().min() > 0 and offsets.std() < 1  # searched, in its unit's range
+    decoder = {k: v for k, v in spread.state_dict().items() if k in same}
+    assert all(torch.equal(v, plain.state_dict()[k]) for k, v in decoder.items())
     assert sorted(p.name for p in tmp_path.iterdir()) == ["human"]  # its scratch removed
 
 

@@ -363,3 +363,69 @@ def test_the_between_subject_floor_is_well_posed_from_twelve_subjects(tmp_path):
         assert chance["pairs"] == 18
         shares[n] = chance["all_within"]
     assert shares[6] < 0.8 and shares[12] >= 0.95, shares
+
+
+def _with_latents(m: CVAE) -> CVAE:
+    """``m`` with a latent offset per subject (``human.identity_latent``), zero: the same person."""
+    out = CVAE(40, [8, 16], 5, 8, 32, condition_on_id=True, condition_on_gain=True,
+               n_subjects=len(SUBJECTS), subject_dim=2, condition_on_zone=True,
+               subject_latent=True)  # fmt: skip
+    missing = out.load_state_dict(m.state_dict(), strict=False).missing_keys
+    assert missing == ["latents.weight"] and not out.latents.weight.any()
+    return out.eval()
+
+
+def test_latent_offsets_are_part_of_each_person_and_drawn_with_the_vectors():
+    m = _with_latents(identity_model())
+    rows = m.identity()
+    assert rows.shape == (len(SUBJECTS), 2 + 8) and not rows[:, 2:].any()
+    rows[:, 2:] = 0.5 * torch.randn(len(SUBJECTS), 8, generator=torch.Generator().manual_seed(0))
+    m.set_identity(rows)
+    assert torch.equal(m.identity(), rows) and torch.equal(people(m, "panel", 5, 0), rows)
+    vectors, offsets = m.split(rows)
+    assert torch.equal(vectors, m.subjects.weight) and torch.equal(offsets, m.latents.weight)
+    new = people(m, "random", 20000, 0)  # new people: a vector and an offset, drawn jointly
+    assert new.shape == (20000, 10)
+    assert torch.allclose(new.mean(0), rows.mean(0), atol=0.1)
+    assert torch.allclose(torch.cov(new.T), torch.cov(rows.T), rtol=0.1, atol=0.1)
+
+
+def test_a_latent_offset_moves_a_person_far_from_the_target_and_not_at_it():
+    from comanip.humans.cvae import latent_shift
+
+    offset = torch.ones(3, 8)
+    shift = latent_shift(offset, torch.tensor([0.0, 0.01, 0.3]), 0.05)
+    assert torch.equal(shift[0], torch.zeros(8))  # at the target every person is mu: it parks
+    assert 0 < shift[1, 0] < 0.2 and shift[2, 0] > 0.99  # far away, the whole offset
+    assert latent_shift(None, torch.zeros(3), 0.05) is None
+
+
+def test_zero_offsets_are_the_fitted_person_and_an_offset_another_one(tmp_path):
+    from comanip.humans.cvae import load_cvae
+
+    plain, shifted = identity_model(), _with_latents(identity_model())
+    searched = comanip.compose(["human=cvae", "human.subject_dim=2", "human.identity_steps=1",
+                                "human.identity_latent=true"])  # fmt: skip
+    paths = {"plain": tmp_path / "plain.pt", "zero": tmp_path / "zero.pt",
+             "moved": tmp_path / "moved.pt"}  # fmt: skip
+    save_checkpoint(paths["plain"], "human", plain.state_dict(),
+                    {"config": fit_settings(comanip.compose(["human=cvae"])),
+                     "subjects": SUBJECTS})  # fmt: skip
+    save_checkpoint(paths["zero"], "human", shifted.state_dict(),
+                    {"config": fit_settings(searched), "subjects": SUBJECTS})  # fmt: skip
+    rows = shifted.identity()
+    rows[4, 2:] = 1.0  # subject 4 alone moved
+    shifted.set_identity(rows)
+    save_checkpoint(paths["moved"], "human", shifted.state_dict(),
+                    {"config": fit_settings(searched), "subjects": SUBJECTS})  # fmt: skip
+    loaded, _ = load_cvae(paths["moved"], comanip.compose(["human=cvae"]))
+    assert torch.equal(loaded.identity(), rows)  # the offsets travel in the checkpoint
+
+    def forces(path):
+        cfg = comanip.compose([*cfg_overrides(path), "human.subject=panel", "human.xi_0=0"])
+        return _forces(cfg, [0, 4])
+
+    F = {name: forces(path) for name, path in paths.items()}
+    assert torch.equal(F["zero"], F["plain"])  # zero offsets: the same person, bit for bit
+    assert torch.equal(F["moved"][0], F["plain"][0])  # ... and the others untouched
+    assert not torch.allclose(F["moved"][1], F["plain"][1], atol=1e-3)

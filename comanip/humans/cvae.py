@@ -213,7 +213,8 @@ class CVAE(nn.Module):
     def __init__(self, window: int, channels: list[int], kernel: int, latent: int, hidden: int,
                  condition_on_id: bool = True, condition_on_gain: bool = False,
                  n_subjects: int = 0, subject_dim: int = 0,
-                 subject_init: float = 0.1, condition_on_zone: bool = False):  # fmt: skip
+                 subject_init: float = 0.1, condition_on_zone: bool = False,
+                 subject_latent: bool = False):  # fmt: skip
         super().__init__()
         if subject_dim and n_subjects < 1:
             raise ValueError(f"subject_dim={subject_dim} needs the subjects' count, "
@@ -234,6 +235,12 @@ class CVAE(nn.Module):
         self.subjects = nn.Embedding(n_subjects, subject_dim) if subject_dim else None
         if self.subjects is not None:
             nn.init.normal_(self.subjects.weight, std=subject_init)
+        # ... and with ``human.identity_latent`` each subject's offset of the latent (not
+        # fitted: the identity search places it; zero, the fitted person, until then)
+        self.latents = None
+        if subject_latent and self.subjects is not None:
+            self.latents = nn.Embedding(n_subjects, latent)
+            nn.init.zeros_(self.latents.weight)
         self.register_buffer("mean", torch.zeros(len(CHANNELS)))
         self.register_buffer("std", torch.ones(len(CHANNELS)))
 
@@ -276,6 +283,29 @@ class CVAE(nn.Module):
     def person(self, subject: torch.Tensor | None) -> torch.Tensor | None:
         """The learned vectors of training subjects (indices); None without identity."""
         return None if self.subjects is None else self.subjects(subject)
+
+    def identity(self) -> torch.Tensor | None:
+        """Each training subject's identity [S, subject_dim (+ latent)]: its vector and, with
+        latent offsets (``human.identity_latent``), its offset; None without identity."""
+        if self.subjects is None:
+            return None
+        parts = [self.subjects.weight] + ([] if self.latents is None else [self.latents.weight])
+        return torch.cat(parts, 1).detach().clone()
+
+    def set_identity(self, rows: torch.Tensor) -> None:
+        """The training subjects' identities (rows as ``identity``) written into the model."""
+        dim = self.subjects.embedding_dim
+        with torch.no_grad():
+            self.subjects.weight.copy_(rows[:, :dim])
+            if self.latents is not None:
+                self.latents.weight.copy_(rows[:, dim:])
+
+    def split(self, rows: torch.Tensor | None) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+        """Identity rows -> (the decoder's vectors, the latent offsets or None)."""
+        if rows is None or self.latents is None:
+            return rows, None
+        dim = self.subjects.embedding_dim
+        return rows[:, :dim], rows[:, dim:]
 
     def forward(self, windows: torch.Tensor, d2t: torch.Tensor, fitts_id: torch.Tensor,
                 noise: torch.Tensor | None = None, person: torch.Tensor | None = None,
@@ -322,13 +352,15 @@ def perceived(gains: torch.Tensor, rate: float) -> torch.Tensor:
 
 
 def step(model: CVAE, window, h, c, latest, d2t, fitts_id, noise_scale, eps, person=None,
-         gain=None):  # fmt: skip
+         gain=None, shift=None):  # fmt: skip
     """One tick of the person, functionally (usable with gradients): push ``latest`` [B, 4]
     into ``window``, encode, draw z, advance the LSTM; returns (force N, window, h, c).
-    ``gain``: the gain it conditions on (the perceived one; None: ``latest``'s)."""
+    ``gain``: the gain it conditions on (the perceived one; None: ``latest``'s); ``shift``:
+    the person's latent offset this tick (``latent_shift``; None: none)."""
     window = push(window, latest)
     mu, _ = model.encoder(model.normalize(window))
-    F, h, c = decode(model, mu, h, c, latest, d2t, fitts_id, noise_scale, eps, person, gain)
+    F, h, c = decode(model, mu, h, c, latest, d2t, fitts_id, noise_scale, eps, person, gain,
+                     shift)  # fmt: skip
     return F, window, h, c
 
 
@@ -338,8 +370,10 @@ def push(window: torch.Tensor, latest: torch.Tensor) -> torch.Tensor:
 
 
 def decode(model: CVAE, mu, h, c, latest, d2t, fitts_id, noise_scale, eps, person=None,
-           gain=None):  # fmt: skip
-    """The tick's latent (``mu`` of the window, drawn around with ``eps``) -> (force N, h, c)."""
+           gain=None, shift=None):  # fmt: skip
+    """The tick's latent (``mu`` of the window, moved by ``shift``, drawn around with ``eps``)
+    -> (force N, h, c)."""
+    mu = mu if shift is None else mu + shift
     z = mu if eps is None else mu + noise_scale[:, None] * eps
     cond = model.condition(d2t, fitts_id, latest[:, 2] if gain is None else gain, person)
     y, (h, c) = model.decoder(z[:, None], cond[:, None], (h, c))
@@ -353,7 +387,19 @@ def kl_divergence(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
 
 def xi(d2t: torch.Tensor, xi_0: float, lam: float) -> torch.Tensor:
     """Latent noise scale of simulation: largest far from the target, 0 at it."""
-    return xi_0 * (1.0 - torch.exp(-d2t.abs() / lam))
+    return xi_0 * fade(d2t, lam)
+
+
+def fade(d2t: torch.Tensor, lam: float) -> torch.Tensor:
+    """1 far from the target, 0 at it: how much of the latent's noise (and of a person's
+    latent offset) a tick keeps, so that near the target every person is the encoder's mu
+    and parks as the fit taught it."""
+    return 1.0 - torch.exp(-d2t.abs() / lam)
+
+
+def latent_shift(offset: torch.Tensor | None, d2t: torch.Tensor, lam: float):
+    """The person's latent offset [B, latent] this tick, faded as the noise (``fade``)."""
+    return None if offset is None else fade(d2t, lam)[:, None] * offset
 
 
 # --------------------------------------------------------------------------- in the env
@@ -472,8 +518,10 @@ class CVAEHuman(TensorDictModuleBase):
             eps = torch.randn(len(d2t), self.model.decoder.latent, generator=gen)
         else:
             eps = noise.T
+        person, offset = self.model.split(s.get("person"))
         args = (s["h"][None], s["c"][None], latest, d2t, s["id"],
-                xi(d2t, self.xi_0, self.xi_lambda), eps, s.get("person"), seen)  # fmt: skip
+                xi(d2t, self.xi_0, self.xi_lambda), eps, person, seen,
+                latent_shift(offset, d2t, self.xi_lambda))  # fmt: skip
         if self.incremental:
             F, h, c = decode(self.model, self._encode(s, latest), *args)
         else:
@@ -539,7 +587,8 @@ def build(conf: dict, n_subjects: int = 0) -> CVAE:
                 conf["hidden"], bool(conf.get("condition_on_id", True)),
                 bool(conf.get("condition_on_gain", False)), n_subjects,
                 int(conf.get("subject_dim", 0)), float(conf.get("subject_init", 0.1)),
-                bool(conf.get("condition_on_zone", False)))  # fmt: skip
+                bool(conf.get("condition_on_zone", False)),
+                bool(conf.get("identity_latent", False)))  # fmt: skip
 
 
 def load_cvae(path: str | Path, cfg: DictConfig | None = None) -> tuple[CVAE, dict]:
@@ -558,7 +607,8 @@ def load_cvae(path: str | Path, cfg: DictConfig | None = None) -> tuple[CVAE, di
 
 def people(model: CVAE, subject: str, count: int, seed: int, scale: float = 1.0,
            within: bool = False) -> torch.Tensor | None:  # fmt: skip
-    """The vectors of the people the learned person is (``human.subject``): ``random``, new
+    """The identity rows (``CVAE.identity``: a vector, with ``human.identity_latent`` and a
+    latent offset) of the people the learned person is (``human.subject``): ``random``, new
     people drawn from a normal fitted to the training subjects' vectors (``count`` of them,
     seeded); ``panel``, the training subjects; ``K``, training subject K alone. ``scale``
     moves every vector away from the subjects' mean by that factor (``human.subject_scale``;
@@ -571,7 +621,7 @@ def people(model: CVAE, subject: str, count: int, seed: int, scale: float = 1.0,
             raise ConfigError("human.subject", f"'{subject}' needs a model fitted with subject "
                               "identity (human.subject_dim > 0)")  # fmt: skip
         return None
-    learned = model.subjects.weight.detach().clone()
+    learned = model.identity()  # (with latent offsets, drawn jointly with the vectors)
     if scale != 1.0:  # (at 1, the learned vectors bit for bit)
         learned = learned.mean(0) + scale * (learned - learned.mean(0))
     if subject == "panel":
@@ -712,6 +762,11 @@ class CVAEHumanConfig:
     # panel's, added to the model's own: the people spread as the panel's around the level the
     # fit gave them, which the search then leaves where it was)
     identity_target: str = field(default="level", metadata=KEY_UNLESS_DEFAULT)
+    # ... and each subject's offset of the latent searched with its vector (``CVAE.latents``,
+    # faded as the latent noise so every person still parks): the decoder was taught to follow
+    # the latent across trials far more than the subject vector, and under the vector alone the
+    # people differ too little at G_max (docs/results.md)
+    identity_latent: bool = field(default=False, metadata=KEY_UNLESS_DEFAULT)
     # adaptive-gain trials added to the fixed-gain data (ours, docs/models.md): each subject of
     # the store's panel this many times per ID under ANN-only and under random multipliers
     # (the estimator's gains, which layer two acts on); 0: the fixed-gain protocol alone
@@ -775,7 +830,7 @@ class CVAEHumanConfig:
         require(self.identity_target in IDENTITY_TARGETS, "identity_target",
                 f"one of {', '.join(IDENTITY_TARGETS)}, got '{self.identity_target}'")
         for name in ("identity_candidates", "identity_episodes", "identity_adaptive",
-                     "identity_target"):  # fmt: skip
+                     "identity_target", "identity_latent"):  # fmt: skip
             # (they key the fit when changed: without the search, another key for one model)
             default = type(self).__dataclass_fields__[name].default
             require(self.identity_steps > 0 or getattr(self, name) == default, name,

@@ -627,6 +627,10 @@ Cell = tuple[str, int]  # (a fixed gain or an adaptive controller, ID)
 # what the search compares: at a fixed gain the between-subject floor's measures, under the
 # estimator's gains the adaptive floors' (comanip.stages.fidelity); NaN where a cell has none
 IDENTITY_MEASURES = (*COMPARED, *(k for k in FLOORS if k not in COMPARED))
+# the identity search's unit of a latent offset, in the latent's standard units: a tenth of the
+# prior's sd already moves a subject's cell means by about one sd of the panel's between-subject
+# spread (docs/results.md)
+LATENT_UNIT = 0.1
 TIMES = ("movement_time", "completion_time")  # never reached: the whole time limit
 TARGET_EPISODES = 20  # per subject and adaptive cell, the panel's people simulated
 
@@ -684,23 +688,36 @@ def calibrate_identity(cfg: DictConfig, model, store: TrialStore, train_idx: lis
             return cell_means(candidates_cfg, cells, list(range(len(vectors))), episodes,
                               int(h.fit_seed) + 1000 * (step + 1), cfg.intent)  # fmt: skip
 
-        start = model.subjects.weight.detach().clone()
+        start = model.identity()  # [S, subject_dim (+ latent offsets, zero)]
         if h.identity_target == "spread":  # around the model's own level, measured on the
             # start with 4x the episodes (a third of a step): its noise would shift every target
             level = evaluate(start, 4 * int(h.identity_episodes), -1)[0]
             targets = spread_targets(targets, level)
         found, history = calibrate(start, targets, scale,
                                    evaluate, int(h.identity_steps), int(h.identity_candidates),
-                                   int(h.identity_episodes), int(h.fit_seed), progress)  # fmt: skip
-    with torch.no_grad():
-        model.subjects.weight.copy_(found)
+                                   int(h.identity_episodes), int(h.fit_seed), progress,
+                                   units=identity_units(model, start))  # fmt: skip
+    model.set_identity(found)
     return history
+
+
+def identity_units(model, start: torch.Tensor) -> torch.Tensor:
+    """The search's unit per coordinate of ``start``: the subjects' own spread of their
+    vectors; for the latent offsets (all zero at the start) ``LATENT_UNIT``."""
+    units = start.std(0)  # (the search needs two or more subjects)
+    if model.latents is not None:
+        units[model.subjects.embedding_dim :] = LATENT_UNIT
+    return units
 
 
 def save_candidates(cfg: DictConfig, model, store: TrialStore, vectors: torch.Tensor,
                     path: Path) -> None:  # fmt: skip
-    """``model`` with ``vectors`` as its subjects (one a row), as a checkpoint at ``path``."""
-    state = {**model.state_dict(), "subjects.weight": vectors.detach().clone()}
+    """``model`` with ``vectors`` as its subjects (one a row, as ``CVAE.identity``), as a
+    checkpoint at ``path``."""
+    vectors, offsets = model.split(vectors.detach().clone())
+    state = {**model.state_dict(), "subjects.weight": vectors}
+    if offsets is not None:
+        state["latents.weight"] = offsets
     manifest = fit_manifest(cfg, model, store, {"val_recon_rmse_N": float("nan")})
     manifest["subjects"] = list(range(len(vectors)))
     save_checkpoint(path, "human", state, manifest)

@@ -10,7 +10,9 @@ trial means (F_ave, movement time, effort) in every fixed-gain cell, in units of
 between-subject sd. The search is derivative-free because movement time has no gradient.
 With ``human.identity_target=spread`` the targets are each subject's differences from the
 panel's mean, around the model's own (``spread_targets``): the floor compares spreads, and
-the fit's level is left where it was.
+the fit's level is left where it was. With ``human.identity_latent`` each subject's row also
+holds its offset of the latent (``CVAE.identity``), searched with the vector in its own unit
+(``units``).
 """
 
 from __future__ import annotations
@@ -54,19 +56,21 @@ def spread_targets(targets: np.ndarray, start_means: np.ndarray) -> np.ndarray:
 
 
 def calibrate(start: torch.Tensor, targets: np.ndarray, scale: np.ndarray, evaluate: Evaluate,
-              steps: int, candidates: int, episodes: int, seed: int,
-              progress: bool = True) -> tuple[torch.Tensor, list[dict]]:  # fmt: skip
+              steps: int, candidates: int, episodes: int, seed: int, progress: bool = True,
+              units: torch.Tensor | None = None) -> tuple[torch.Tensor, list[dict]]:  # fmt: skip
     """Each subject's vector (rows of ``start`` [S, dim]) searched for the one whose simulated
     cell means match ``targets`` [S, cells, measures] (``scale`` [cells, measures]: the panel's
     between-subject sd). Every step draws ``candidates`` vectors per subject around its
     search's mean (the mean itself among them, measured again), simulates each ``episodes``
-    times per cell, and moves the mean and sd towards the best quarter. Returns the searched
+    times per cell, and moves the mean and sd towards the best quarter. ``units`` [dim]: the
+    search's scale per coordinate (None: the subjects' spread in ``start``). Returns the searched
     means and, per step, the summed error of the means (``error``) and of the best
     candidates (``best``)."""
     S, dim = start.shape
     gen = torch.Generator().manual_seed(seed)
-    spread = start.std(0) if S > 1 else torch.ones(dim)  # one subject: its own units
-    spread = spread.clamp_min(1e-3)
+    if units is None:
+        units = start.std(0) if S > 1 else torch.ones(dim)  # one subject: its own units
+    spread = units.clamp_min(1e-3)
     mean = start.clone()
     sd = SD_START * spread.expand(S, dim).clone()
     keep = max(2, round(ELITE_FRACTION * candidates))
