@@ -628,8 +628,8 @@ Cell = tuple[str, int]  # (a fixed gain or an adaptive controller, ID)
 # estimator's gains the adaptive floors' (comanip.stages.fidelity); NaN where a cell has none
 IDENTITY_MEASURES = (*COMPARED, *(k for k in FLOORS if k not in COMPARED))
 # the identity search's unit of a latent offset, in the latent's standard units: a tenth of the
-# prior's sd already moves a subject's cell means by about one sd of the panel's between-subject
-# spread (docs/results.md)
+# prior's sd already moves a subject's cell means by one to two sd of the panel's
+# between-subject spread (docs/results.md, session 26)
 LATENT_UNIT = 0.1
 TIMES = ("movement_time", "completion_time")  # never reached: the whole time limit
 TARGET_EPISODES = 20  # per subject and adaptive cell, the panel's people simulated
