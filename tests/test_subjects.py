@@ -388,6 +388,8 @@ def test_latent_offsets_are_part_of_each_person_and_drawn_with_the_vectors():
     assert new.shape == (20000, 10)
     assert torch.allclose(new.mean(0), rows.mean(0), atol=0.1)
     assert torch.allclose(torch.cov(new.T), torch.cov(rows.T), rtol=0.1, atol=0.1)
+    mean = rows.mean(0)  # the subject scale moves the offsets with the vectors
+    torch.testing.assert_close(people(m, "panel", 5, 0, scale=2.0), mean + 2 * (rows - mean))
 
 
 def test_a_latent_offset_moves_a_person_far_from_the_target_and_not_at_it():
