@@ -131,6 +131,7 @@ def test_top_level_id_and_seed(compose_cfg):
         ("human=cvae human.identity_target=spread", "human.identity_target"),
         ("human=cvae human.identity_steps=5 human.identity_target=mean", "human.identity_target"),
         ("human=cvae human.identity_latent=true", "human.identity_latent"),
+        ("human=cvae human.identity_parking=true", "human.identity_parking"),
     ],
 )
 def test_invalid_values_fail_with_key(override, key):

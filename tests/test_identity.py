@@ -154,6 +154,7 @@ def small(tmp_path_factory, intent_checkpoint):
 
 
 def test_the_search_compares_fixed_gain_trials_and_the_panel_under_adaptive_gains(small):
+    from comanip.episodes.analysis import trial_metrics
     from comanip.stages.fit_human import FLOORS, IDENTITY_MEASURES, identity_targets, split
 
     given, store = small
@@ -176,11 +177,32 @@ def test_the_search_compares_fixed_gain_trials_and_the_panel_under_adaptive_gain
     fixed_only = comanip.compose([*given, "human.identity_steps=1",
                                   "human.identity_adaptive=false"])  # fmt: skip
     assert identity_targets(fixed_only, store, train, index)[0] == cells[:6]
+    # with parking: each subject's mean completion time at the fixed gains joins, nothing else
+    parking = comanip.compose([*given, "human.identity_steps=1", "human.identity_adaptive=false",
+                               "human.identity_parking=true"])  # fmt: skip
+    _, plain, _ = identity_targets(fixed_only, store, train, index)
+    _, parked, scale = identity_targets(parking, store, train, index)
+    col = IDENTITY_MEASURES.index("completion_time")
+    assert np.isnan(plain[..., col]).all() and (scale[:, col] > 0).all()
+    per = [t for t in trial_metrics(store, cfg) if t["trial"] in set(train)]
+    for subject, k in index.items():  # (a subject without a training trial there: none)
+        mine = [t["completion_time"] for t in per
+                if (t["subject"], t["condition"], t["id"]) == (subject, "min", 4)]  # fmt: skip
+        np.testing.assert_allclose(parked[k, 0, col], np.mean(mine) if mine else np.nan)
+    assert np.array_equal(np.delete(parked, col, 2), np.delete(plain, col, 2), equal_nan=True)
 
 
 def test_the_fit_calibrates_the_subjects_and_leaves_nothing_in_the_cache(small, tmp_path):
+    from comanip.config import derive
     from comanip.humans.cvae import build, fit_settings
-    from comanip.stages.fit_human import calibrate_identity, fit_model, split
+    from comanip.stages.fit_human import (
+        IDENTITY_MEASURES,
+        as_panel,
+        calibrate_identity,
+        cell_means,
+        fit_model,
+        split,
+    )
 
     given, store = small
     plain, _ = fit_model(comanip.compose(given), store, progress=False)
@@ -198,6 +220,16 @@ def test_the_fit_calibrates_the_subjects_and_leaves_nothing_in_the_cache(small, 
     same = {k: v for k, v in model.state_dict().items() if k != "subjects.weight"}
     assert all(torch.equal(v, plain.state_dict()[k]) for k, v in same.items())
     assert sorted(p.name for p in out.parent.iterdir()) == ["calibrated.json", "calibrated.pt"]
+    # what a candidate is measured on at a fixed gain: its completion time only with parking
+    done = IDENTITY_MEASURES.index("completion_time")
+    for parking in (False, True):
+        cfg = comanip.compose([*given, *steps, f"human.identity_parking={parking}"])
+        human = as_panel(cfg).human
+        human.checkpoint = str(out)
+        means, _ = cell_means(derive(cfg, human=human), [("max", 4)], [0, 1], 2, 0, cfg.intent)
+        reached = means[..., IDENTITY_MEASURES.index("movement_time")]
+        assert np.isfinite(means[..., done]).all() == parking and np.isfinite(reached).all()
+        assert not parking or (means[..., done] >= reached).all()
     # matched on spread, with a latent offset per subject (the search alone, on the plain fit
     # given its zero offsets): the start measured first, then the same search on shifted
     # targets over the vectors and the offsets

@@ -767,6 +767,10 @@ class CVAEHumanConfig:
     # the latent across trials far more than the subject vector, and under the vector alone the
     # people differ too little at G_max (docs/results.md)
     identity_latent: bool = field(default=False, metadata=KEY_UNLESS_DEFAULT)
+    # ... and at the fixed gains also each subject's completion time (an episode that never
+    # parks counts the whole time limit): the other measures end at the zone's edge, and a
+    # search that spreads the people can leave some of them short of parking (docs/results.md)
+    identity_parking: bool = field(default=False, metadata=KEY_UNLESS_DEFAULT)
     # adaptive-gain trials added to the fixed-gain data (ours, docs/models.md): each subject of
     # the store's panel this many times per ID under ANN-only and under random multipliers
     # (the estimator's gains, which layer two acts on); 0: the fixed-gain protocol alone
@@ -830,7 +834,7 @@ class CVAEHumanConfig:
         require(self.identity_target in IDENTITY_TARGETS, "identity_target",
                 f"one of {', '.join(IDENTITY_TARGETS)}, got '{self.identity_target}'")
         for name in ("identity_candidates", "identity_episodes", "identity_adaptive",
-                     "identity_target", "identity_latent"):  # fmt: skip
+                     "identity_target", "identity_latent", "identity_parking"):  # fmt: skip
             # (they key the fit when changed: without the search, another key for one model)
             default = type(self).__dataclass_fields__[name].default
             require(self.identity_steps > 0 or getattr(self, name) == default, name,

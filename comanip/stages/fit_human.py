@@ -648,11 +648,13 @@ def identity_targets(cfg: DictConfig, store: TrialStore, train_idx: list[int],
     cells = sorted({(t["condition"], t["id"]) for t in per},
                    key=lambda c: (c[1], FIXED.index(c[0])))  # fmt: skip
     targets = np.full((len(index), len(cells), len(IDENTITY_MEASURES)), np.nan)
+    used = fixed_measures(cfg.human)
+    cols = [IDENTITY_MEASURES.index(m) for m in used]
     for subject, k in index.items():
         for j, (gain, fid) in enumerate(cells):
             rows = [t for t in per
                     if (t["subject"], t["condition"], t["id"]) == (subject, gain, fid)]
-            targets[k, j, : len(COMPARED)] = [_mean(rows, m) for m in COMPARED]
+            targets[k, j, cols] = [_mean(rows, m) for m in used]
     if bool(cfg.human.identity_adaptive):
         _require_synthetic(store, "identity_adaptive", "under adaptive gains")
         adaptive = [(c, fid) for fid in FITTS_IDS for c in ADAPTIVE_CONTROLLERS]
@@ -663,6 +665,12 @@ def identity_targets(cfg: DictConfig, store: TrialStore, train_idx: list[int],
     with warnings.catch_warnings():  # a measure a cell does not compare has no sd: NaN
         warnings.simplefilter("ignore", RuntimeWarning)
         return cells, targets, np.nanstd(targets, axis=0, ddof=1)
+
+
+def fixed_measures(human: DictConfig) -> tuple[str, ...]:
+    """What the search compares at a fixed gain: ``COMPARED`` and, with
+    ``human.identity_parking``, the completion time (parking)."""
+    return (*COMPARED, "completion_time") if bool(human.identity_parking) else COMPARED
 
 
 def calibrate_identity(cfg: DictConfig, model, store: TrialStore, train_idx: list[int],
@@ -747,7 +755,7 @@ def _cell_values(cfg: DictConfig, kind: str, fitts_id: int, reset: dict, seed: i
     if kind in FIXED:
         sim_cfg = derive(cfg, agent=FixedAgentConfig(gain=kind), id=int(fitts_id),
                          intent=NoIntentConfig(window=int(cfg.intent.window)))  # fmt: skip
-        policy, used = None, COMPARED
+        policy, used = None, fixed_measures(cfg.human)
     else:
         sim_cfg = derive(cfg, agent=AnnAgentConfig(), intent=switched_on(intent),
                          id=int(fitts_id))  # fmt: skip
