@@ -6,8 +6,9 @@ The fit learns identity from ticks (teacher forcing, then the closed loop's per-
 and a subject's level over whole trials is what those losses blur: the learned subjects come
 out too close to one another in some cells and too far apart in others (docs/results.md).
 Here each subject's vector is moved by a cross-entropy search on what the floor compares, its
-trial means (F_ave, movement time, effort) in every fixed-gain cell, in units of the panel's
-between-subject sd. The search is derivative-free because movement time has no gradient.
+trial means (F_ave, movement time, effort; with ``human.identity_parking`` also the
+completion time) in every fixed-gain cell, in units of the panel's between-subject sd. The
+search is derivative-free because movement time has no gradient.
 With ``human.identity_target=spread`` the targets are each subject's differences from the
 panel's mean, around the model's own (``spread_targets``): the floor compares spreads, and
 the fit's level is left where it was. With ``human.identity_latent`` each subject's row also
