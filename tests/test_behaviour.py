@@ -3,7 +3,8 @@
 from their schemas) is proven not to change behaviour.
 
 Regenerate only for a change that is *meant* to change outputs, and say so in its commit:
-``COMANIP_REGOLDEN=1 python -m pytest tests/test_behaviour.py``.
+``COMANIP_REGOLDEN=1 python -m pytest tests/test_behaviour.py`` (this CPU family's entry;
+``COMANIP_REGOLDEN_FAMILY=AVX2`` names another).
 """
 
 from __future__ import annotations
@@ -93,8 +94,20 @@ def outputs(checkpoints, tmp: Path) -> dict[str, str]:
     return out
 
 
+def kernels() -> str:
+    """The golden entry of this CPU: torch's kernels differ in their last bits between CPU
+    families (AVX2 against AVX-512), and a closed loop carries those bits into every output.
+    ``default``: the machine the outputs were first recorded on; another family has its own."""
+    golden = json.loads(GOLDEN.read_text())
+    family = torch.backends.cpu.get_cpu_capability()
+    return family if family in golden else "default"
+
+
 def test_same_seeds_give_the_recorded_outputs(checkpoints, tmp_path):
     got = outputs(checkpoints, tmp_path)
-    if os.environ.get("COMANIP_REGOLDEN"):
-        GOLDEN.write_text(json.dumps(got, indent=2) + "\n")
-    assert got == json.loads(GOLDEN.read_text())
+    golden = json.loads(GOLDEN.read_text())
+    if os.environ.get("COMANIP_REGOLDEN"):  # this CPU family's entry (docstring of kernels)
+        family = os.environ.get("COMANIP_REGOLDEN_FAMILY", kernels())
+        GOLDEN.write_text(json.dumps({**golden, family: got}, indent=2) + "\n")
+        golden = json.loads(GOLDEN.read_text())
+    assert got == golden[kernels()]

@@ -127,7 +127,9 @@ def test_each_person_pushes_as_itself_in_the_env(identity_checkpoint):
     assert comanip.make_env(cfg, batch_size=2, prepare=True).human.n_subjects == len(SUBJECTS)
     F = _forces(cfg, [0, 0, 4])  # without latent noise a person is deterministic
     assert torch.isfinite(F).all()
-    assert torch.equal(F[0], F[1]) and not torch.allclose(F[0], F[2], atol=1e-3)
+    # (to float rounding: on AVX2 kernels two rows of one batch can differ by an ulp, 1e-6 N)
+    assert torch.allclose(F[0], F[1], rtol=0, atol=1e-5)
+    assert not torch.allclose(F[0], F[2], atol=1e-3)
     new = comanip.compose([*cfg_overrides(identity_checkpoint), "human.people=7"])
     assert comanip.make_env(new, batch_size=2, prepare=True).human.n_subjects == 7
 
