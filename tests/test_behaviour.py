@@ -94,11 +94,10 @@ def outputs(checkpoints, tmp: Path) -> dict[str, str]:
     return out
 
 
-def kernels() -> str:
+def kernels(golden: dict) -> str:
     """The golden entry of this CPU: torch's kernels differ in their last bits between CPU
     families (AVX2 against AVX-512), and a closed loop carries those bits into every output.
     ``default``: the machine the outputs were first recorded on; another family has its own."""
-    golden = json.loads(GOLDEN.read_text())
     family = torch.backends.cpu.get_cpu_capability()
     return family if family in golden else "default"
 
@@ -107,7 +106,6 @@ def test_same_seeds_give_the_recorded_outputs(checkpoints, tmp_path):
     got = outputs(checkpoints, tmp_path)
     golden = json.loads(GOLDEN.read_text())
     if os.environ.get("COMANIP_REGOLDEN"):  # this CPU family's entry (docstring of kernels)
-        family = os.environ.get("COMANIP_REGOLDEN_FAMILY", kernels())
-        GOLDEN.write_text(json.dumps({**golden, family: got}, indent=2) + "\n")
-        golden = json.loads(GOLDEN.read_text())
-    assert got == golden[kernels()]
+        golden[os.environ.get("COMANIP_REGOLDEN_FAMILY", kernels(golden))] = got
+        GOLDEN.write_text(json.dumps(golden, indent=2) + "\n")
+    assert got == golden[kernels(golden)]

@@ -127,8 +127,8 @@ def test_each_person_pushes_as_itself_in_the_env(identity_checkpoint):
     assert comanip.make_env(cfg, batch_size=2, prepare=True).human.n_subjects == len(SUBJECTS)
     F = _forces(cfg, [0, 0, 4])  # without latent noise a person is deterministic
     assert torch.isfinite(F).all()
-    # (to float rounding: on AVX2 kernels two rows of one batch can differ by an ulp, 1e-6 N)
-    assert torch.allclose(F[0], F[1], rtol=0, atol=1e-5)
+    # (to a few ulps: on AVX2 kernels two rows of one batch can differ in their last bit)
+    assert torch.allclose(F[0], F[1], rtol=4 * torch.finfo(F.dtype).eps, atol=0)
     assert not torch.allclose(F[0], F[2], atol=1e-3)
     new = comanip.compose([*cfg_overrides(identity_checkpoint), "human.people=7"])
     assert comanip.make_env(new, batch_size=2, prepare=True).human.n_subjects == 7
