@@ -113,6 +113,7 @@ def test_top_level_id_and_seed(compose_cfg):
         ("agent=ddqn agent.gamma=1.0", "agent.gamma"),
         ("agent=ddqn agent.eps_end=0.5 agent.eps_init=0.2", "agent.eps_end"),
         ("agent=ddqn agent.batch_size=100000", "agent.batch_size"),
+        ("agent=ddqn agent.precision=fp16", "agent.precision"),
         ("train.eval_every=-1", "train.eval_every"),
         ("eval.episodes=0", "eval.episodes"),
         ("eval.train_human=heldout", "eval.train_human"),
@@ -132,6 +133,9 @@ def test_top_level_id_and_seed(compose_cfg):
         ("human=cvae human.identity_steps=5 human.identity_target=mean", "human.identity_target"),
         ("human=cvae human.identity_latent=true", "human.identity_latent"),
         ("human=cvae human.identity_parking=true", "human.identity_parking"),
+        ("human=cvae human.identity_spread_weight=5", "human.identity_spread_weight"),
+        ("human=cvae human.identity_steps=5 human.identity_spread_weight=-1",
+         "human.identity_spread_weight"),
     ],
 )
 def test_invalid_values_fail_with_key(override, key):

@@ -8,7 +8,7 @@ import torch
 
 import comanip
 from comanip.config import ConfigError
-from comanip.stages.identity import calibrate, spread_targets, squared_error
+from comanip.stages.identity import calibrate, spread_gap, spread_targets, squared_error
 
 CELLS, MEASURES, DIM = 6, 3, 3
 
@@ -103,6 +103,50 @@ def test_spread_targets_keep_the_models_level_and_the_panels_differences():
     assert np.median(np.abs(shift) / scale[kept]) < 0.3  # ... around the model's average
     _, moved = search(panel)
     assert np.median(np.abs(moved) / scale[kept]) > 2 * np.median(np.abs(shift) / scale[kept])
+
+
+def test_the_spread_gap_is_the_log_ratio_of_the_swapped_subjects_sd():
+    """Candidate p of subject s is scored on the subjects' sd with s at p and the others at
+    their means (candidate 0), less the simulated means' noise, against the panel's."""
+    rng = np.random.default_rng(0)
+    S, P = 5, 4
+    means = rng.normal(0, 1, (S, P, CELLS, MEASURES))
+    variances = rng.uniform(0, 0.05, (S, P, CELLS, MEASURES))
+    scale = rng.uniform(0.5, 1.5, (CELLS, MEASURES))
+    gap = spread_gap(means, variances, scale)
+    for s, p in ((0, 0), (2, 3), (4, 1)):
+        rows, noise = means[:, 0].copy(), variances[:, 0].copy()
+        rows[s], noise[s] = means[s, p], variances[s, p]
+        var = rows.var(0, ddof=1) - noise.mean(0)
+        expected = (0.5 * np.log(np.maximum(var, 1e-4 * scale**2) / scale**2)) ** 2
+        assert gap[s, p] == pytest.approx(expected.sum())
+    assert np.allclose(gap[:, 0], gap[0, 0])  # every subject at its mean: one spread
+
+
+def test_the_spread_term_widens_a_cell_the_means_alone_leave_compressed():
+    """A panel more spread in one cell (1.4x) than the person's map lets its subjects be where
+    the other cells fit: matched on their means alone, the subjects' sd there stays short
+    (about 0.73 of the panel's); with the spread term it comes closer, the other cells kept.
+    The map's other cells bound how far (0.80 at weight 30, 0.81 at 100)."""
+    exact, evaluate = _people(6)
+    truth = torch.randn(6, DIM, generator=torch.Generator().manual_seed(7))
+    targets = exact(truth)
+    cell = targets[:, 0, 0]
+    targets[:, 0, 0] = cell.mean() + 1.4 * (cell - cell.mean())
+    scale = targets.std(0, ddof=1)
+    start = truth.mean(0) + 0.3 * (truth - truth.mean(0))
+    ratios = {}
+    for weight in (0.0, 30.0):
+        found, history = calibrate(start, targets, scale, evaluate, steps=25, candidates=12,
+                                   episodes=8, seed=0, progress=False,
+                                   spread_weight=weight)  # fmt: skip
+        ratios[weight] = exact(found).std(0, ddof=1) / scale
+        assert ("spread" in history[-1]) == (weight > 0)
+    assert ratios[0.0][0, 0] < 0.8
+    assert ratios[30.0][0, 0] > ratios[0.0][0, 0] + 0.03
+    others = np.ones((CELLS, MEASURES), bool)
+    others[0, 0] = False
+    assert np.median(np.abs(ratios[30.0][others] - 1)) < 0.1
 
 
 def test_the_search_is_seeded():

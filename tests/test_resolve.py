@@ -82,3 +82,31 @@ def test_a_second_process_waits_for_the_first_and_reuses_its_work(empty_cache, t
     assert proc.returncode == 0, err[-3000:]
     assert "collecting" not in out  # it reused the store this process built
     assert f"store {path}" in out
+
+
+@pytest.mark.parametrize("native", [True, False])
+def test_auto_precision_is_this_machines_and_keys_the_agent_as_what_ran(empty_cache, monkeypatch,
+                                                                          native):
+    from comanip.agents import policies
+    from comanip.stages.resolve import training_key
+
+    monkeypatch.setattr(policies, "native_bf16", lambda device: native)
+    base = ["agent=ddqn", "human=parametric", "reward.scalers=none", "intent=none"]
+    auto = prepare(comanip.compose([*base, "agent.precision=auto"]), skip=("agent",))
+    assert auto.agent.precision == ("bf16" if native else "fp32")
+    ran = prepare(comanip.compose([*base, f"agent.precision={auto.agent.precision}"]),
+                  skip=("agent",))  # fmt: skip
+    other = prepare(comanip.compose([*base, "agent.precision=" + ("fp32" if native else "bf16")]),
+                    skip=("agent",))  # fmt: skip
+    # an AMX machine's auto agents are the bf16 agents cached before auto existed
+    assert training_key(auto) == training_key(ran) != training_key(other)
+
+
+def test_the_trainer_refuses_an_unresolved_precision(empty_cache):
+    from comanip.config import ConfigError
+    from comanip.stages.train import run
+
+    cfg = comanip.compose(["agent=ddqn", "human=parametric", "agent.precision=auto"])
+    with pytest.raises(ConfigError, match="agent.precision.*prepare"):
+        run(cfg, empty_cache / "run")
+    assert not empty_cache.exists()

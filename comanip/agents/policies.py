@@ -111,8 +111,26 @@ def make_policy(cfg: DictConfig) -> TensorDictModuleBase:
 
 # --------------------------------------------------------------------------- DDQN
 PRECISIONS = ("fp32", "bf16")  # of the DDQN update's forward and backward
+AUTO_PRECISION = "auto"  # bf16 where the device has it natively, else fp32 (``resolve_precision``)
 SELECT = ("best", "final")  # the checkpoint of a cached training that agent.checkpoint=auto uses
 POLICY_KEYS = ("hidden",)  # the agent settings that decide the network's shape
+
+
+def native_bf16(device: torch.device) -> bool:
+    """Whether ``device`` runs bf16 matmuls natively: a CUDA device that supports bf16, a CPU
+    whose oneDNN has bf16 kernels (AVX-512 BF16 or AMX). Elsewhere (AVX2) torch emulates bf16,
+    and the update under autocast is many times slower than in fp32 (docs/performance.md)."""
+    if device.type == "cuda":
+        return bool(torch.cuda.is_available() and torch.cuda.is_bf16_supported())
+    return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+
+
+def resolve_precision(agent: DictConfig) -> str:
+    """``agent.precision``, with ``auto`` made bf16 or fp32 for ``agent.device`` (the value the
+    agent's key and its training see: an agent trained in fp32 is another agent)."""
+    if str(agent.precision) != AUTO_PRECISION:
+        return str(agent.precision)
+    return "bf16" if native_bf16(torch.device(str(agent.device))) else "fp32"
 
 
 def make_ddqn_policy(cfg: DictConfig) -> TensorDictSequential:
@@ -260,8 +278,10 @@ class DDQNAgentConfig(AgentSchema):
     updates_per_batch: int = 256  # gradient steps after each collector batch
     warmup_frames: int = 2048  # transitions in the buffer before the first update
     grad_clip: float = 10.0  # max gradient norm
-    # the Q-network's forward and backward in the update: fp32, or bf16 autocast (AMX/AVX-512
-    # on a recent CPU; fp32 master weights, loss and optimizer; experiment=fast_training)
+    # the Q-network's forward and backward in the update: fp32, bf16 autocast (fp32 master
+    # weights, loss and optimizer), or auto: bf16 where the device has it natively (AMX or
+    # AVX-512 BF16 on a CPU), else fp32 (experiment=fast_training; resolved at the top, so the
+    # key holds what ran: on AVX2 emulated bf16 is several times slower than fp32)
     precision: str = "fp32"
     device: str = "cpu"  # the networks' and updates' device ("cuda" where one exists)
 
@@ -277,7 +297,8 @@ class DDQNAgentConfig(AgentSchema):
         require(len(self.hidden) >= 1 and min(self.hidden) >= 1, "hidden", "layer sizes >= 1")
         require(self.updates_per_batch >= 0, "updates_per_batch", "must be >= 0")
         require(self.warmup_frames >= 0, "warmup_frames", "must be >= 0")
-        require(self.precision in PRECISIONS, "precision", f"one of {', '.join(PRECISIONS)}")
+        require(self.precision in (*PRECISIONS, AUTO_PRECISION), "precision",
+                f"one of {', '.join((*PRECISIONS, AUTO_PRECISION))}, got '{self.precision}'")
         require(self.device == "cpu" or self.device.startswith("cuda"), "device",
                 f"'cpu' or 'cuda[:k]', got '{self.device}'")  # fmt: skip
         require(self.batch_size <= self.memory, "batch_size", "must be <= memory")

@@ -771,6 +771,11 @@ class CVAEHumanConfig:
     # parks counts the whole time limit): the other measures end at the zone's edge, and a
     # search that spreads the people can leave some of them short of parking (docs/results.md)
     identity_parking: bool = field(default=False, metadata=KEY_UNLESS_DEFAULT)
+    # ... and, this many times, how far the subjects' spread per cell is from the panel's
+    # (squared log ratio of the sds, summed over the cells): matching each subject's own means
+    # leaves the spread to how their misses add up, and the decoder can compress a cell's
+    # people in one direction (docs/results.md, session 28); 0: off
+    identity_spread_weight: float = field(default=0.0, metadata=KEY_UNLESS_DEFAULT)
     # adaptive-gain trials added to the fixed-gain data (ours, docs/models.md): each subject of
     # the store's panel this many times per ID under ANN-only and under random multipliers
     # (the estimator's gains, which layer two acts on); 0: the fixed-gain protocol alone
@@ -834,13 +839,15 @@ class CVAEHumanConfig:
         require(self.identity_target in IDENTITY_TARGETS, "identity_target",
                 f"one of {', '.join(IDENTITY_TARGETS)}, got '{self.identity_target}'")
         for name in ("identity_candidates", "identity_episodes", "identity_adaptive",
-                     "identity_target", "identity_latent", "identity_parking"):  # fmt: skip
+                     "identity_target", "identity_latent", "identity_parking",
+                     "identity_spread_weight"):  # fmt: skip
             # (they key the fit when changed: without the search, another key for one model)
             default = type(self).__dataclass_fields__[name].default
             require(self.identity_steps > 0 or getattr(self, name) == default, name,
                     "sets the identity search: only with human.identity_steps > 0")  # fmt: skip
         require(self.identity_candidates >= 4, "identity_candidates",
                 "must be >= 4 (the best quarter, at least two, leads the search)")  # fmt: skip
+        require(self.identity_spread_weight >= 0, "identity_spread_weight", "must be >= 0")
         require(self.identity_episodes >= 2, "identity_episodes",
                 "must be >= 2 (a mean's variance needs two episodes)")  # fmt: skip
         require(self.subject_init > 0, "subject_init", "must be > 0")

@@ -704,7 +704,8 @@ def calibrate_identity(cfg: DictConfig, model, store: TrialStore, train_idx: lis
         found, history = calibrate(start, targets, scale,
                                    evaluate, int(h.identity_steps), int(h.identity_candidates),
                                    int(h.identity_episodes), int(h.fit_seed), progress,
-                                   units=identity_units(model, start))  # fmt: skip
+                                   units=identity_units(model, start),
+                                   spread_weight=float(h.identity_spread_weight))  # fmt: skip
     model.set_identity(found)
     return history
 

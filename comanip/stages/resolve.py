@@ -18,6 +18,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf, open_dict
 
+from comanip.agents.policies import resolve_precision
 from comanip.artifacts.checkpoints import check_given, identity
 from comanip.artifacts.keys import USE, digest, section_key
 from comanip.artifacts.scalers import make_reward
@@ -51,6 +52,8 @@ def prepare(cfg: DictConfig, *, skip: tuple[str, ...] = (), store: bool = False,
         return found[0]
 
     with open_dict(out):
+        if out.agent.kind == "ddqn":  # this machine's arithmetic, explicit before any key
+            out.agent.precision = resolve_precision(out.agent)
         if store:
             the_store()
         if _wants(out.reward.scalers, "scalers", skip):

@@ -43,7 +43,13 @@ from torchrl.data import Categorical, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.modules import EGreedyModule
 from torchrl.objectives import DQNLoss, HardUpdate
 
-from comanip.agents.policies import AnnAgentConfig, fit_obs_norm, make_ddqn_policy, policy_manifest
+from comanip.agents.policies import (
+    PRECISIONS,
+    AnnAgentConfig,
+    fit_obs_norm,
+    make_ddqn_policy,
+    policy_manifest,
+)
 from comanip.artifacts.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
 from comanip.config import ConfigError, derive, validate
 from comanip.episodes.env import make_env
@@ -313,10 +319,19 @@ def require_learning_agent(cfg: DictConfig) -> None:
                           f"'{cfg.agent.kind}'")  # fmt: skip
 
 
+def require_resolved_precision(cfg: DictConfig) -> None:
+    """``agent.precision=auto`` is this machine's choice: ``prepare`` makes it bf16 or fp32
+    before the agent's key, so that the key (and the checkpoint) says what ran."""
+    if str(cfg.agent.precision) not in PRECISIONS:
+        raise ConfigError("agent.precision", f"is '{cfg.agent.precision}': prepare(cfg) makes "
+                          "auto bf16 or fp32 at the top of a command")  # fmt: skip
+
+
 def run(cfg: DictConfig, run_dir: Path) -> dict:
     """Train on a prepared config (its person, estimator and scalers explicit paths)."""
     validate(cfg)
     require_learning_agent(cfg)
+    require_resolved_precision(cfg)
     check_budget(cfg)
     seed_everything(int(cfg.seed))
     run_dir = Path(run_dir)

@@ -11,7 +11,7 @@ defaults:
 agent:
   envs: 1024
   updates_per_batch: 1024
-  precision: bf16
+  precision: auto  # bf16 where the CPU has it natively (AMX, AVX-512 BF16), else fp32
 eval:
   controllers: [fixed_min, fixed_nom, fixed_max, ann, ddqn]
   ids: [4, 6]
