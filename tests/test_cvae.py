@@ -780,6 +780,19 @@ def test_the_fixed_gain_person_keeps_the_key_it_was_cached_under():
     assert digest(fixed) == "690e0915efe700b7"
 
 
+def test_the_spread_preset_is_the_documented_search_of_the_default_person():
+    """``human=cvae_spread`` is the default person's fit with the session-29 search after it:
+    the same key as those overrides on the command line, another key than the default's."""
+    from comanip.artifacts.keys import digest
+
+    search = ["human.identity_steps=30", "human.identity_target=spread",
+              "human.identity_adaptive=false", "human.identity_latent=true",
+              "human.identity_spread_weight=30"]  # fmt: skip
+    preset = fit_settings(comanip.compose(["human=cvae_spread"]))
+    assert preset == fit_settings(comanip.compose(["human=cvae", *search]))
+    assert digest(preset) != digest(fit_settings(comanip.compose(["human=cvae"])))
+
+
 @pytest.mark.parametrize("overrides, match", [
     (["human.adaptive_trials=0"], "needs human.adaptive_trials"),
     (["human.rollout_gain=teacher", "human.adaptive_trials=2"], "one of replay, estimator"),
