@@ -12,6 +12,7 @@ from tensordict import TensorDict
 
 import comanip
 from comanip.artifacts.checkpoints import CheckpointError, save_checkpoint
+from comanip.artifacts.keys import digest
 from comanip.config import ConfigError
 from comanip.humans.cvae import (
     CVAE,
@@ -691,7 +692,6 @@ def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkp
     holds their number and the estimator that drove the gains (its content: another estimator,
     another person), and every closed-loop setting."""
     from comanip.artifacts.checkpoints import load_checkpoint, save_checkpoint
-    from comanip.artifacts.keys import digest
     from comanip.humans.cvae import cache_path
 
     fixed = ["human.recovery_trials=0", "human.adaptive_trials=0", "human.rollout_gain=replay"]
@@ -769,8 +769,6 @@ def test_the_fixed_gain_person_keeps_the_key_it_was_cached_under():
     """The thesis' protocol's person (the default until the defaults changed) leaves the
     changed fields out of its key, as before they changed, so its cached fit and the agents
     trained with it stay valid; the new default holds them."""
-    from comanip.artifacts.keys import digest
-
     changed = ("subject_dim", "subject_init", "adaptive_trials", "rollout_gain",
                "rollout_roughness_weight")  # fmt: skip
     fixed = fit_settings(comanip.compose(["human=cvae_fixed_gain"]))
@@ -781,10 +779,8 @@ def test_the_fixed_gain_person_keeps_the_key_it_was_cached_under():
 
 
 def test_the_spread_preset_is_the_documented_search_of_the_default_person():
-    """``human=cvae_spread`` is the default person's fit with the session-29 search after it:
+    """``human=cvae_spread`` is the default person's fit with the spread-weighted search after it:
     the same key as those overrides on the command line, another key than the default's."""
-    from comanip.artifacts.keys import digest
-
     search = ["human.identity_steps=30", "human.identity_target=spread",
               "human.identity_adaptive=false", "human.identity_latent=true",
               "human.identity_spread_weight=30"]  # fmt: skip
