@@ -618,6 +618,37 @@ def test_the_subject_gap_asks_for_each_subjects_level_not_each_trials():
     assert float(subject_gap((F, x), (F, x), masks, each, scale)) == 0.0
 
 
+def test_the_effort_gap_asks_for_each_trials_work():
+    """Nothing on the record; pushing harder or moving faster costs, more the more; ticks
+    outside the mask do not count; a swap between trials costs (each against its own); the
+    rollout loss adds it with a weight."""
+    from comanip.sim.plant import make_plant
+    from comanip.stages.fit_human import effort_gap, rollout_loss
+    from tests.test_subjects import identity_model
+
+    level = torch.tensor([[1.0], [1.5], [2.0]])  # the trials push this much harder
+    F = torch.stack([trial(200, seed=k)[:, 0] for k in range(3)]) * level
+    v = torch.stack([trial(200, seed=k)[:, 1] for k in range(3)])
+    mask = torch.ones_like(F)
+    assert float(effort_gap((F, v), (F, v), mask, 0.01)) == 0.0
+    gaps = [float(effort_gap((k * F, v), (F, v), mask, 0.01)) for k in (1.1, 1.3)]
+    assert 0 < gaps[0] < gaps[1]
+    assert float(effort_gap((F, 1.1 * v), (F, v), mask, 0.01)) == pytest.approx(gaps[0])
+    ended = mask.clone()
+    ended[2, 150:] = 0.0
+    late = F.clone()
+    late[2, 150:] += 100.0  # after trial 2's end: not counted
+    assert float(effort_gap((late, v), (F, v), ended, 0.01)) == 0.0
+    swapped = float(effort_gap((F.flip(0), v), (F, v), mask, 0.01))  # the same mean work
+    assert swapped > gaps[1]
+    s, m, plant = trial(300), identity_model(), make_plant(comanip.compose([]))
+    with torch.no_grad():
+        args = (m, plant, [s, trial(300, seed=2)], [6.0, 6.0], 40, 10, 0.3, 1.0, [0, 1])
+        plain = float(rollout_loss(*args, D=0.4))
+        on = float(rollout_loss(*args, D=0.4, effort_weight=1.0))
+    assert on > plain
+
+
 def test_the_closed_loop_batches_group_by_length_or_draw_at_random():
     """by_length: the same groups of like length every epoch, in a seeded random order;
     shuffled: every trial once per epoch, other groups each epoch, the same for the same
@@ -738,7 +769,7 @@ def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkp
     for setting in ("human.rollout_roughness_weight=0.5", "human.rollout_force_weight=0.3",
                     "human.subject_dim=0", "human.subject_init=0.1",
                     "human.rollout_subject_weight=1", "human.rollout_subject_by=trial",
-                    "human.rollout_batches=shuffled",
+                    "human.rollout_batches=shuffled", "human.rollout_effort_weight=10",
                     "human.identity_steps=10 human.identity_adaptive=false",
                     "human.identity_steps=10 human.identity_adaptive=false "
                     "human.identity_episodes=4"):  # fmt: skip
@@ -751,7 +782,8 @@ def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkp
     assert key(*fixed_search, "human.identity_spread_weight=10") != key(*fixed_search)
     # ... at their defaults, out of the key: the people cached before them keep theirs
     assert key("human.rollout_batches=by_length", "human.rollout_subject_weight=0",
-               "human.rollout_subject_by=subject", "human.identity_steps=0",
+               "human.rollout_subject_by=subject", "human.rollout_effort_weight=0",
+               "human.identity_steps=0",
                "human.identity_candidates=12", "human.identity_episodes=8",
                "human.identity_adaptive=true", "human.identity_target=level",
                "human.identity_latent=false", "human.identity_parking=false",

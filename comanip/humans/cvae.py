@@ -745,6 +745,9 @@ class CVAEHumanConfig:
     # level whatever the gain) or trial (each trial against its own record: the subject's
     # level in each cell, which the between-subject floor compares)
     rollout_subject_by: str = field(default="subject", metadata=KEY_UNLESS_DEFAULT)
+    # each trial's effort (the work sum |F v| dt) against its record's, relative (ours,
+    # docs/models.md): the per-tick losses leave the force-for-time trade free; 0: off
+    rollout_effort_weight: float = field(default=0.0, metadata=KEY_UNLESS_DEFAULT)
     # its batches (ours, docs/models.md): by_length (trials of like length: little padding) or
     # shuffled (drawn at random each epoch): a subject's mean over trials picked by their
     # length is not its mean, so the subject term above wants shuffled
@@ -825,6 +828,7 @@ class CVAEHumanConfig:
         require(self.recovery_trials >= 0, "recovery_trials", "must be >= 0")
         require(self.rollout_roughness_weight >= 0, "rollout_roughness_weight", "must be >= 0")
         require(self.rollout_subject_weight >= 0, "rollout_subject_weight", "must be >= 0")
+        require(self.rollout_effort_weight >= 0, "rollout_effort_weight", "must be >= 0")
         require(self.rollout_subject_by in ROLLOUT_SUBJECT_BY, "rollout_subject_by",
                 f"one of {', '.join(ROLLOUT_SUBJECT_BY)}, got '{self.rollout_subject_by}'")
         require_positive(self, "rollout_batch", "rollout_lr")

@@ -440,7 +440,8 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
                  velocity_weight: float, subjects: list[int] | None, D: float,
                  rate: float = 1.0, multipliers: list | None = None,
                  loop: GainLoop | None = None, roughness_weight: float = 0.0,
-                 subject_weight: float = 0.0, subject_by: str = "subject"):  # fmt: skip
+                 subject_weight: float = 0.0, subject_by: str = "subject",
+                 effort_weight: float = 0.0, dt: float = 0.01):  # fmt: skip
     """Free-running loss: the person drives the (differentiable) plant from rest (where each
     trial started: the task's ``D`` less its first d2t) under each
     trial's recorded gain (constant in a fixed-gain trial, replayed tick by tick in an
@@ -450,7 +451,9 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
     ``roughness_weight``, its force must also change from tick to tick as much as the
     recorded one (:func:`roughness_gap`); with ``subject_weight``, each subject's trials must
     on average push as hard and get as far as its records (:func:`subject_gap`; ``subject_by``
-    ``trial``: each trial against its own record).
+    ``trial``: each trial against its own record); with ``effort_weight``, each trial's
+    effort (the work sum |F v| dt, ``dt`` the plant's tick) must be its record's
+    (:func:`effort_gap`).
 
     Teacher forcing alone trains a person that never has to recover from its own errors
     (exposure bias): in closed loop it stops short of the zone and never corrects.
@@ -519,7 +522,22 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
         who = torch.tensor(subjects) if subject_by == "subject" else torch.arange(B)
         loss = loss + subject_weight * subject_gap(sim, rec, (mask_F, mask_x), who,
                                                    model.std[0])
+    if effort_weight > 0:
+        loss = loss + effort_weight * effort_gap((Fs, vs), (F_rec, v_rec), mask_x, dt)
     return loss
+
+
+def effort_gap(sim: tuple[torch.Tensor, torch.Tensor], rec: tuple[torch.Tensor, torch.Tensor],
+               mask: torch.Tensor, dt: float) -> torch.Tensor:
+    """Mean over trials of the squared gap between the simulated and the recorded effort (the
+    thesis' work, sum |F v| dt over ``mask``'s ticks), relative to the recorded trials' mean.
+    ``sim``/``rec``: (force, velocity) ``[B, T]``. The per-tick losses leave the force-for-time
+    trade free: a subject can reach the zone as fast as its record while pushing harder, and
+    the subjects then differ more in effort than the panel's (docs/results.md)."""
+    (F_sim, v_sim), (F_rec, v_rec) = sim, rec
+    e_sim = ((F_sim * v_sim).abs() * mask).sum(1) * dt
+    e_rec = ((F_rec * v_rec).abs() * mask).sum(1) * dt
+    return (((e_sim - e_rec) / e_rec.mean().clamp_min(1e-6)) ** 2).mean()
 
 
 def subject_gap(sim: tuple[torch.Tensor, torch.Tensor], rec: tuple[torch.Tensor, torch.Tensor],
@@ -611,7 +629,8 @@ def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True,
                                 [multipliers.get(i) for i in idx], loop,
                                 float(h.rollout_roughness_weight),
                                 float(h.rollout_subject_weight),
-                                str(h.rollout_subject_by))  # fmt: skip
+                                str(h.rollout_subject_by), float(h.rollout_effort_weight),
+                                float(cfg.plant.dt))  # fmt: skip
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
