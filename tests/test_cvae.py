@@ -630,16 +630,16 @@ def test_the_effort_gap_asks_for_each_trials_work():
     F = torch.stack([trial(200, seed=k)[:, 0] for k in range(3)]) * level
     v = torch.stack([trial(200, seed=k)[:, 1] for k in range(3)])
     mask = torch.ones_like(F)
-    assert float(effort_gap((F, v), (F, v), mask, 0.01)) == 0.0
-    gaps = [float(effort_gap((k * F, v), (F, v), mask, 0.01)) for k in (1.1, 1.3)]
+    assert float(effort_gap((F, v), (F, v), mask)) == 0.0
+    gaps = [float(effort_gap((k * F, v), (F, v), mask)) for k in (1.1, 1.3)]
     assert 0 < gaps[0] < gaps[1]
-    assert float(effort_gap((F, 1.1 * v), (F, v), mask, 0.01)) == pytest.approx(gaps[0])
+    assert float(effort_gap((F, 1.1 * v), (F, v), mask)) == pytest.approx(gaps[0])
     ended = mask.clone()
     ended[2, 150:] = 0.0
     late = F.clone()
     late[2, 150:] += 100.0  # after trial 2's end: not counted
-    assert float(effort_gap((late, v), (F, v), ended, 0.01)) == 0.0
-    swapped = float(effort_gap((F.flip(0), v), (F, v), mask, 0.01))  # the same mean work
+    assert float(effort_gap((late, v), (F, v), ended)) == 0.0
+    swapped = float(effort_gap((F.flip(0), v), (F, v), mask))  # the same mean work
     assert swapped > gaps[1]
     s, m, plant = trial(300), identity_model(), make_plant(comanip.compose([]))
     with torch.no_grad():

@@ -441,7 +441,7 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
                  rate: float = 1.0, multipliers: list | None = None,
                  loop: GainLoop | None = None, roughness_weight: float = 0.0,
                  subject_weight: float = 0.0, subject_by: str = "subject",
-                 effort_weight: float = 0.0, dt: float = 0.01):  # fmt: skip
+                 effort_weight: float = 0.0):  # fmt: skip
     """Free-running loss: the person drives the (differentiable) plant from rest (where each
     trial started: the task's ``D`` less its first d2t) under each
     trial's recorded gain (constant in a fixed-gain trial, replayed tick by tick in an
@@ -452,8 +452,7 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
     recorded one (:func:`roughness_gap`); with ``subject_weight``, each subject's trials must
     on average push as hard and get as far as its records (:func:`subject_gap`; ``subject_by``
     ``trial``: each trial against its own record); with ``effort_weight``, each trial's
-    effort (the work sum |F v| dt, ``dt`` the plant's tick) must be its record's
-    (:func:`effort_gap`).
+    effort (the work sum |F v| dt) must be its record's (:func:`effort_gap`).
 
     Teacher forcing alone trains a person that never has to recover from its own errors
     (exposure bias): in closed loop it stops short of the zone and never corrects.
@@ -523,20 +522,21 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
         loss = loss + subject_weight * subject_gap(sim, rec, (mask_F, mask_x), who,
                                                    model.std[0])
     if effort_weight > 0:
-        loss = loss + effort_weight * effort_gap((Fs, vs), (F_rec, v_rec), mask_x, dt)
+        loss = loss + effort_weight * effort_gap((Fs, vs), (F_rec, v_rec), mask_x)
     return loss
 
 
 def effort_gap(sim: tuple[torch.Tensor, torch.Tensor], rec: tuple[torch.Tensor, torch.Tensor],
-               mask: torch.Tensor, dt: float) -> torch.Tensor:
+               mask: torch.Tensor) -> torch.Tensor:
     """Mean over trials of the squared gap between the simulated and the recorded effort (the
-    thesis' work, sum |F v| dt over ``mask``'s ticks), relative to the recorded trials' mean.
-    ``sim``/``rec``: (force, velocity) ``[B, T]``. The per-tick losses leave the force-for-time
-    trade free: a subject can reach the zone as fast as its record while pushing harder, and
-    the subjects then differ more in effort than the panel's (docs/results.md)."""
-    (F_sim, v_sim), (F_rec, v_rec) = sim, rec
-    e_sim = ((F_sim * v_sim).abs() * mask).sum(1) * dt
-    e_rec = ((F_rec * v_rec).abs() * mask).sum(1) * dt
+    thesis' work, sum |F v| dt over ``mask``'s ticks), relative to the recorded trials' mean
+    (so the tick dt cancels). ``sim``/``rec``: (force, velocity) ``[B, T]``. The per-tick
+    losses leave the force-for-time trade free: a subject can reach the zone as fast as its
+    record while pushing harder (docs/results.md, session 31)."""
+    def work(F: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        return ((F * v).abs() * mask).sum(1)
+
+    e_sim, e_rec = work(*sim), work(*rec)
     return (((e_sim - e_rec) / e_rec.mean().clamp_min(1e-6)) ** 2).mean()
 
 
@@ -629,8 +629,8 @@ def finetune_closed_loop(cfg, model, store, train_idx, seqs, ids, progress=True,
                                 [multipliers.get(i) for i in idx], loop,
                                 float(h.rollout_roughness_weight),
                                 float(h.rollout_subject_weight),
-                                str(h.rollout_subject_by), float(h.rollout_effort_weight),
-                                float(cfg.plant.dt))  # fmt: skip
+                                str(h.rollout_subject_by),
+                                effort_weight=float(h.rollout_effort_weight))  # fmt: skip
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
