@@ -529,10 +529,11 @@ def rollout_loss(model, plant, seqs, ids, window, extend: int, force_weight: flo
 def effort_gap(sim: tuple[torch.Tensor, torch.Tensor], rec: tuple[torch.Tensor, torch.Tensor],
                mask: torch.Tensor) -> torch.Tensor:
     """Mean over trials of the squared gap between the simulated and the recorded effort (the
-    thesis' work, sum |F v| dt over ``mask``'s ticks), relative to the recorded trials' mean
-    (so the tick dt cancels). ``sim``/``rec``: (force, velocity) ``[B, T]``. The per-tick
-    losses leave the force-for-time trade free: a subject can reach the zone as fast as its
-    record while pushing harder (docs/results.md, session 31)."""
+    thesis' work, sum |F v| dt over ``mask``'s ticks: ``comanip.sim.metrics.effort`` batched
+    and differentiable), relative to the recorded trials' mean (so the tick dt cancels).
+    ``sim``/``rec``: (force, velocity) ``[B, T]``. The per-tick losses leave the
+    force-for-time trade free: a subject can reach the zone as fast as its record while
+    pushing harder (docs/results.md, session 31)."""
     def work(F: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
         return ((F * v).abs() * mask).sum(1)
 
