@@ -136,6 +136,14 @@ def test_top_level_id_and_seed(compose_cfg):
         ("human=cvae human.identity_spread_weight=5", "human.identity_spread_weight"),
         ("human=cvae human.identity_steps=5 human.identity_spread_weight=-1",
          "human.identity_spread_weight"),
+        ("human=cvae human.identity_rounds=1", "human.identity_rounds"),
+        ("human=cvae human.identity_steps=5 human.identity_round_steps=3",
+         "human.identity_round_steps"),
+        ("human=cvae human.identity_steps=5 human.identity_rounds=-1", "human.identity_rounds"),
+        ("human=cvae human.identity_steps=5 human.identity_rounds=1 "
+         "human.identity_round_epochs=0", "human.identity_round_epochs"),
+        ("human=cvae human.identity_steps=5 human.identity_rounds=1 "
+         "human.identity_round_episodes=1", "human.identity_round_episodes"),
     ],
 )
 def test_invalid_values_fail_with_key(override, key):

@@ -780,6 +780,11 @@ def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkp
     assert key(*fixed_search, "human.identity_latent=true") != key(*fixed_search)
     assert key(*fixed_search, "human.identity_parking=true") != key(*fixed_search)
     assert key(*fixed_search, "human.identity_spread_weight=10") != key(*fixed_search)
+    rounds = [*fixed_search, "human.identity_rounds=1"]
+    assert key(*rounds) != key(*fixed_search)
+    assert key(*rounds, "human.identity_round_steps=4") != key(*rounds)
+    assert key(*rounds, "human.identity_round_epochs=4", "human.identity_round_steps=8",
+               "human.identity_round_episodes=16") == key(*rounds)  # fmt: skip
     # ... at their defaults, out of the key: the people cached before them keep theirs
     assert key("human.rollout_batches=by_length", "human.rollout_subject_weight=0",
                "human.rollout_subject_by=subject", "human.rollout_effort_weight=0",
@@ -787,7 +792,8 @@ def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkp
                "human.identity_candidates=12", "human.identity_episodes=8",
                "human.identity_adaptive=true", "human.identity_target=level",
                "human.identity_latent=false", "human.identity_parking=false",
-               "human.identity_spread_weight=0") == cache_path(base, "d")  # fmt: skip
+               "human.identity_spread_weight=0", "human.identity_rounds=0") == cache_path(
+                   base, "d")  # fmt: skip
     # the identity search under the estimator's gains: the estimator is in its key too
     searched = key("human.identity_steps=10", f"intent.checkpoint={intent_checkpoint}")
     assert searched == key("human.identity_steps=10", f"intent.checkpoint={copy}")

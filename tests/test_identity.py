@@ -197,6 +197,15 @@ def small(tmp_path_factory, intent_checkpoint):
     return [*given, f"reward.scalers={cfg.reward.scalers}"], store
 
 
+@pytest.fixture(scope="module")
+def plain(small):
+    """The small store's fit without a search: the decoder a search leaves as it is."""
+    from comanip.stages.fit_human import fit_model
+
+    given, store = small
+    return fit_model(comanip.compose(given), store, progress=False)[0]
+
+
 def test_the_search_compares_fixed_gain_trials_and_the_panel_under_adaptive_gains(small):
     from comanip.episodes.analysis import trial_metrics
     from comanip.stages.fit_human import FLOORS, IDENTITY_MEASURES, identity_targets, split
@@ -236,7 +245,7 @@ def test_the_search_compares_fixed_gain_trials_and_the_panel_under_adaptive_gain
     assert np.array_equal(np.delete(parked, col, 2), np.delete(plain, col, 2), equal_nan=True)
 
 
-def test_the_fit_calibrates_the_subjects_and_leaves_nothing_in_the_cache(small, tmp_path):
+def test_the_fit_calibrates_the_subjects_and_leaves_nothing_in_the_cache(small, plain, tmp_path):
     from comanip.config import derive
     from comanip.humans.cvae import build, fit_settings
     from comanip.stages.fit_human import (
@@ -249,7 +258,6 @@ def test_the_fit_calibrates_the_subjects_and_leaves_nothing_in_the_cache(small, 
     )
 
     given, store = small
-    plain, _ = fit_model(comanip.compose(given), store, progress=False)
     steps = ["human.identity_steps=2", "human.identity_candidates=4", "human.identity_episodes=2"]
     out = tmp_path / "human" / "calibrated.pt"
     out.parent.mkdir()
@@ -296,6 +304,45 @@ def test_the_fit_calibrates_the_subjects_and_leaves_nothing_in_the_cache(small, 
     decoder = {k: v for k, v in spread.state_dict().items() if k in same}
     assert all(torch.equal(v, plain.state_dict()[k]) for k, v in decoder.items())
     assert sorted(p.name for p in tmp_path.iterdir()) == ["human"]  # its scratch removed
+
+
+def test_a_round_trains_the_decoder_where_the_search_left_the_people_then_searches_again(
+        small, plain):  # fmt: skip
+    from comanip.stages.fit_human import fit_model
+
+    given, store = small
+    search = ["human.identity_steps=1", "human.identity_candidates=4",
+              "human.identity_episodes=2", "human.identity_adaptive=false"]  # fmt: skip
+    rounds = [*search, "human.identity_rounds=1", "human.identity_round_epochs=1",
+              "human.identity_round_steps=1", "human.identity_round_episodes=2"]  # fmt: skip
+    model, metrics = fit_model(comanip.compose([*given, *rounds]), store, progress=False)
+    assert [(h.get("round", 0), h["step"]) for h in metrics["identity_history"]] == [(0, 0),
+                                                                                    (1, 0)]
+    assert [h["round"] for h in metrics["rollout_history"]] == [1]  # (the fit's own: none)
+    # the search alone leaves the decoder as the fit did (the test above): the round trains it
+    before, after = plain.state_dict(), model.state_dict()
+    decoder = [k for k in after if k.startswith("decoder.")]
+    assert any(not torch.equal(after[k], before[k]) for k in decoder)
+    assert not torch.equal(after["subjects.weight"], before["subjects.weight"])  # and searched
+    # the data's normalization is the fit's: a round changes the person, not its units
+    assert torch.equal(after["mean"], before["mean"]) and torch.equal(after["std"], before["std"])
+
+
+def test_frozen_identity_holds_the_people_while_the_decoder_learns():
+    from comanip.humans.cvae import build, fit_settings
+    from comanip.stages.fit_human import frozen_identity
+
+    model = build(fit_settings(comanip.compose(["human=cvae", "human.identity_steps=1",
+                                                "human.identity_latent=true"])), 3)  # fmt: skip
+    params = dict(model.named_parameters())
+    with frozen_identity(model):
+        assert not params["subjects.weight"].requires_grad
+        assert not params["latents.weight"].requires_grad
+        assert all(p.requires_grad for k, p in params.items() if k.startswith("decoder."))
+    assert all(p.requires_grad for p in model.parameters())  # given back after
+    with pytest.raises(RuntimeError), frozen_identity(model):
+        raise RuntimeError  # ... also when the training fails
+    assert all(p.requires_grad for p in model.parameters())
 
 
 def test_a_person_of_one_subject_cannot_be_calibrated(tmp_path):

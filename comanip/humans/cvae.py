@@ -779,6 +779,16 @@ class CVAEHumanConfig:
     # leaves the spread to how their misses add up, and the decoder can compress a cell's
     # people in one direction (docs/results.md, session 28); 0: off
     identity_spread_weight: float = field(default=0.0, metadata=KEY_UNLESS_DEFAULT)
+    # ... then this many rounds of: the decoder fine-tuned in closed loop with the searched
+    # identities frozen (``identity_round_epochs``), and the search continued from them
+    # (``identity_round_steps`` at ``identity_round_episodes``). The search alone moves the
+    # people along directions the decoder never saw a subject at; trained there, the decoder
+    # trades effort for speed across subjects nearer the data's rate, with a rougher force
+    # under the estimator's gains (docs/results.md, session 33); 0: off
+    identity_rounds: int = field(default=0, metadata=KEY_UNLESS_DEFAULT)
+    identity_round_epochs: int = field(default=4, metadata=KEY_UNLESS_DEFAULT)
+    identity_round_steps: int = field(default=8, metadata=KEY_UNLESS_DEFAULT)
+    identity_round_episodes: int = field(default=16, metadata=KEY_UNLESS_DEFAULT)
     # adaptive-gain trials added to the fixed-gain data (ours, docs/models.md): each subject of
     # the store's panel this many times per ID under ANN-only and under random multipliers
     # (the estimator's gains, which layer two acts on); 0: the fixed-gain protocol alone
@@ -844,7 +854,7 @@ class CVAEHumanConfig:
                 f"one of {', '.join(IDENTITY_TARGETS)}, got '{self.identity_target}'")
         for name in ("identity_candidates", "identity_episodes", "identity_adaptive",
                      "identity_target", "identity_latent", "identity_parking",
-                     "identity_spread_weight"):  # fmt: skip
+                     "identity_spread_weight", "identity_rounds"):  # fmt: skip
             # (they key the fit when changed: without the search, another key for one model)
             default = type(self).__dataclass_fields__[name].default
             require(self.identity_steps > 0 or getattr(self, name) == default, name,
@@ -852,6 +862,15 @@ class CVAEHumanConfig:
         require(self.identity_candidates >= 4, "identity_candidates",
                 "must be >= 4 (the best quarter, at least two, leads the search)")  # fmt: skip
         require(self.identity_spread_weight >= 0, "identity_spread_weight", "must be >= 0")
+        require(self.identity_rounds >= 0, "identity_rounds", "must be >= 0 (0: off)")
+        for name in ("identity_round_epochs", "identity_round_steps", "identity_round_episodes"):
+            default = type(self).__dataclass_fields__[name].default
+            require(self.identity_rounds > 0 or getattr(self, name) == default, name,
+                    "sets the rounds after the search: only with human.identity_rounds > 0")
+        require(self.identity_round_epochs >= 1, "identity_round_epochs", "must be >= 1")
+        require(self.identity_round_steps >= 1, "identity_round_steps", "must be >= 1")
+        require(self.identity_round_episodes >= 2, "identity_round_episodes",
+                "must be >= 2 (a mean's variance needs two episodes)")  # fmt: skip
         require(self.identity_episodes >= 2, "identity_episodes",
                 "must be >= 2 (a mean's variance needs two episodes)")  # fmt: skip
         require(self.subject_init > 0, "subject_init", "must be > 0")

@@ -16,6 +16,7 @@ fidelity.heldout_offset``) the model never saw, and the person under adaptive ga
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import shutil
@@ -251,9 +252,10 @@ def fit_model(
     """Train on the fixed-gain trials; returns (model, metrics), writes the checkpoint.
 
     Teacher forcing first (the encoder reads the recorded window, the decoder predicts the next
-    force), then closed-loop fine-tuning (the person drives the plant); docs/models.md. With
-    ``human.adaptive_trials`` the panel's trials under adaptive gains join both, split by trial
-    as the fixed-gain ones are."""
+    force), then closed-loop fine-tuning (the person drives the plant), then with
+    ``human.identity_steps`` the subjects' search and its ``identity_rounds``;
+    docs/models.md. With ``human.adaptive_trials`` the panel's trials under adaptive gains
+    join both, split by trial as the fixed-gain ones are."""
     h = cfg.human
     fixed = [i for i, t in enumerate(store.trials) if t["condition"] in FIXED]
     if len(fixed) < 4:
@@ -298,6 +300,14 @@ def fit_model(
         scratch = Path(cache_to).parent if cache_to is not None else None
         identity_history = calibrate_identity(cfg, model, store, train_idx, index, scratch,
                                               progress)  # fmt: skip
+        for r in range(int(h.identity_rounds)):  # the decoder trained where the people now are
+            again = round_config(cfg, r)
+            with frozen_identity(model):
+                rollout_history += [{**row, "round": r + 1} for row in finetune_closed_loop(
+                    again, model, store, train_idx, seqs, ids, progress, subj, rate,
+                    multipliers)]  # fmt: skip
+            identity_history += [{**row, "round": r + 1} for row in calibrate_identity(
+                again, model, store, train_idx, index, scratch, progress)]  # fmt: skip
     model.eval()
     with torch.no_grad():
         v_recon, v_kl = losses(model, [seqs[i] for i in val_idx], [ids[i] for i in val_idx],
@@ -325,6 +335,34 @@ def fit_model(
         save_checkpoint(cache_to, "human", model.state_dict(), manifest)
     metrics["manifest"] = manifest
     return model, metrics
+
+
+ROUND_SEED = 300  # a round's fit-seed offset (``round_config``): noise apart from the fit's
+
+
+def round_config(cfg: DictConfig, r: int) -> DictConfig:
+    """``cfg`` for round ``r`` (from 0) of ``human.identity_rounds``: its closed-loop epochs
+    and its continued search's steps and episodes, on noise of its own."""
+    human = cfg.human.copy()
+    h = cfg.human
+    human.rollout_epochs = int(h.identity_round_epochs)
+    human.identity_steps = int(h.identity_round_steps)
+    human.identity_episodes = int(h.identity_round_episodes)
+    human.fit_seed = int(h.fit_seed) + ROUND_SEED + r
+    return derive(cfg, human=human)
+
+
+@contextlib.contextmanager
+def frozen_identity(model):
+    """The subjects' vectors and latent offsets held where they are (the decoder trains)."""
+    tables = [t for t in (model.subjects, model.latents) if t is not None]
+    for t in tables:
+        t.weight.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for t in tables:
+            t.weight.requires_grad_(True)
 
 
 def _pick(subj: dict | None, idx: list[int]) -> list[int] | None:
