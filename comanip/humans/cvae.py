@@ -852,32 +852,33 @@ class CVAEHumanConfig:
                 "calibrates subject identity: needs human.subject_dim > 0")  # fmt: skip
         require(self.identity_target in IDENTITY_TARGETS, "identity_target",
                 f"one of {', '.join(IDENTITY_TARGETS)}, got '{self.identity_target}'")
-        for name in ("identity_candidates", "identity_episodes", "identity_adaptive",
-                     "identity_target", "identity_latent", "identity_parking",
-                     "identity_spread_weight", "identity_rounds"):  # fmt: skip
-            # (they key the fit when changed: without the search, another key for one model)
-            default = type(self).__dataclass_fields__[name].default
-            require(self.identity_steps > 0 or getattr(self, name) == default, name,
-                    "sets the identity search: only with human.identity_steps > 0")  # fmt: skip
+        # (they key the fit when changed: without the search, another key for one model)
+        self._only_with(self.identity_steps > 0, "sets the identity search: only with "
+                        "human.identity_steps > 0", "identity_candidates", "identity_episodes",
+                        "identity_adaptive", "identity_target", "identity_latent",
+                        "identity_parking", "identity_spread_weight", "identity_rounds")
+        self._only_with(self.identity_rounds > 0, "sets the rounds after the search: only with "
+                        "human.identity_rounds > 0", "identity_round_epochs",
+                        "identity_round_steps", "identity_round_episodes")  # fmt: skip
         require(self.identity_candidates >= 4, "identity_candidates",
                 "must be >= 4 (the best quarter, at least two, leads the search)")  # fmt: skip
         require(self.identity_spread_weight >= 0, "identity_spread_weight", "must be >= 0")
         require(self.identity_rounds >= 0, "identity_rounds", "must be >= 0 (0: off)")
-        for name in ("identity_round_epochs", "identity_round_steps", "identity_round_episodes"):
-            default = type(self).__dataclass_fields__[name].default
-            require(self.identity_rounds > 0 or getattr(self, name) == default, name,
-                    "sets the rounds after the search: only with human.identity_rounds > 0")
-        require(self.identity_round_epochs >= 1, "identity_round_epochs", "must be >= 1")
-        require(self.identity_round_steps >= 1, "identity_round_steps", "must be >= 1")
-        require(self.identity_round_episodes >= 2, "identity_round_episodes",
-                "must be >= 2 (a mean's variance needs two episodes)")  # fmt: skip
-        require(self.identity_episodes >= 2, "identity_episodes",
-                "must be >= 2 (a mean's variance needs two episodes)")  # fmt: skip
+        require_positive(self, "identity_round_epochs", "identity_round_steps")
+        for name in ("identity_episodes", "identity_round_episodes"):
+            require(getattr(self, name) >= 2, name,
+                    "must be >= 2 (a mean's variance needs two episodes)")  # fmt: skip
         require(self.subject_init > 0, "subject_init", "must be > 0")
         require(self.subject_scale >= 0, "subject_scale", "must be >= 0 (0: the average person)")
         require(self.subject in ("random", "panel") or str(self.subject).isdigit(), "subject",
                 f"random, panel or a subject's index, got '{self.subject}'")  # fmt: skip
         require_positive(self, "people")
+
+    def _only_with(self, on: bool, message: str, *names: str) -> None:
+        """Each of ``names`` left at its default unless ``on`` (the step it sets runs)."""
+        for name in names:
+            default = type(self).__dataclass_fields__[name].default
+            require(on or getattr(self, name) == default, name, message)
 
     def build(self, cfg: DictConfig, dt: float) -> CVAEHuman:
         """The learned person; ``human.checkpoint`` must be a path (resolved at the top)."""
