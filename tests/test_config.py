@@ -144,6 +144,14 @@ def test_top_level_id_and_seed(compose_cfg):
          "human.identity_round_epochs=0", "human.identity_round_epochs"),
         ("human=cvae human.identity_steps=5 human.identity_rounds=1 "
          "human.identity_round_episodes=1", "human.identity_round_episodes"),
+        ("human=cvae human.identity_steps=5 human.identity_round_roughness_weight=0.3",
+         "human.identity_round_roughness_weight"),
+        ("human=cvae human.identity_steps=5 human.identity_rounds=1 "
+         "human.identity_round_roughness_weight=-1", "human.identity_round_roughness_weight"),
+        ("human=cvae human.identity_steps=5 human.identity_round_spread_weight=100",
+         "human.identity_round_spread_weight"),
+        ("human=cvae human.identity_steps=5 human.identity_rounds=1 "
+         "human.identity_round_spread_weight=-1", "human.identity_round_spread_weight"),
     ],
 )
 def test_invalid_values_fail_with_key(override, key):

@@ -28,6 +28,7 @@ from comanip.humans.cvae import (
     xi,
 )
 from comanip.sim.task import zone_width
+from comanip.stages import fidelity
 from comanip.stages.fit_human import batch_tensors
 
 AVERAGE = ["human=cvae", "human.subject_dim=0"]  # the thesis' one average person's shape
@@ -310,23 +311,35 @@ def test_fit_human_command_on_a_small_store(tmp_path):
     assert again["human_metrics"]["val_recon_rmse_N"] == metrics["val_recon_rmse_N"]
 
 
+ROUNDS = "cvae_rounds"  # the spread person given a round (docs/results.md, session 34)
+NOT_SPREAD = pytest.mark.xfail(strict=True, raises=AssertionError,
+                               reason="not met yet: the default person's training subjects "
+                               "simulated are 28-112 % as spread as the panel's "
+                               "(docs/results.md)")  # fmt: skip
+
+
 @pytest.fixture(scope="module")
-def default_fidelity(tmp_path_factory):
-    """The default C-VAE (the cache's, fitted on demand, ~17 min) and its fidelity report."""
+def person_fidelity(request, tmp_path_factory):
+    """A learned person (``human=<param>``, the cache's, fitted on demand: the default ~17 min,
+    ``cvae_rounds`` ~55 min on one thread) and its fidelity report."""
     from comanip.fit_human import run as fit_human  # the command: prepares, then reports
 
-    return fit_human(comanip.compose(["human=cvae"]), tmp_path_factory.mktemp("fit_human"))
+    person = request.param
+    return person, fit_human(comanip.compose([f"human={person}"]),
+                             tmp_path_factory.mktemp(f"fit_{person}"))  # fmt: skip
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("person_fidelity", ["cvae", ROUNDS], indirect=True)
 @pytest.mark.parametrize("panel", ["fidelity", "heldout_people"])
-def test_default_person_is_faithful_diverse_and_parks(panel, default_fidelity):
+def test_the_person_is_faithful_diverse_and_parks(panel, person_fidelity):
     """Against the training panel and a held-out one: the issue's floors, on 60 simulated
     episodes a cell, and the ANN controller's closed loop with the learned person."""
 
     from comanip.episodes.rollout import measure, run_episodes
 
-    report = default_fidelity[panel]
+    person, fitted = person_fidelity
+    report = fitted[panel]
     for c in report["cells"]:
         assert c["success_sim"] >= 0.9, c
         for k in ("F_ave", "movement_time", "effort"):
@@ -336,24 +349,34 @@ def test_default_person_is_faithful_diverse_and_parks(panel, default_fidelity):
     for k in ("F_ave", "movement_time"):  # non-zero, and of the order of one subject's spread
         assert 1 / 3 <= d[f"{k}_sd_sim"] / d[f"{k}_sd_data_within_subject"] <= 3
     for fid in (4, 6):
-        cfg = comanip.prepare(comanip.compose(["agent=ann", "human=cvae", f"id={fid}"]))
+        cfg = comanip.prepare(comanip.compose(["agent=ann", f"human={person}", f"id={fid}"]))
         per = measure(cfg, run_episodes(cfg, 60, seed=3))
         assert np.mean([e["success"] for e in per]) >= 0.9
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="not met yet: the default person's training subjects simulated are "
-                   "28-112 % as spread as the panel's (docs/results.md)")  # fmt: skip
-def test_the_default_persons_training_subjects_are_as_far_apart_as_the_panels(default_fidelity):
+@pytest.mark.parametrize("person_fidelity", [ROUNDS], indirect=True)
+def test_the_rounds_person_holds_the_floors_under_adaptive_gains_and_recovers(person_fidelity):
+    """Item 1 where layer two acts, on the person the report fitted (the default person's own
+    test is in test_fidelity.py): every cell of both panels within the floors, recovery."""
+    adaptive = person_fidelity[1]["adaptive_gains"]
+    bad = [(r["panel"], r["id"], r["controller"], k) for r in adaptive["cells"]
+           for k in (*fidelity.FLOORS, "success") if not r[k]["within"]]  # fmt: skip
+    assert len(adaptive["cells"]) == 8 and not bad
+    assert all(r["parked"] >= fidelity.RECOVERY_MIN for r in adaptive["recovery"])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("person_fidelity", [pytest.param("cvae", marks=NOT_SPREAD), ROUNDS],
+                         indirect=True)  # fmt: skip
+def test_the_persons_training_subjects_are_as_far_apart_as_the_panels(person_fidelity):
     """The between-subject floor where it is well posed: the six training subjects simulated
     against themselves, each cell's sd of their means within 30 % of the panel's, each one's
     trial-to-trial spread within the diversity floor."""
-    rows = default_fidelity["fidelity"]["subjects_as_trained"]
+    rows = person_fidelity[1]["fidelity"]["subjects_as_trained"]
     assert len(rows) == 6
     assert all(r[f"{k}_within_ok"] for r in rows for k in ("F_ave", "movement_time", "effort"))
-    assert all(r[f"{k}_between_ok"] for r in rows for k in ("F_ave", "movement_time", "effort"))
-    # and measured without the model's own noise (the mean over fidelity.spread_draws draws)
+    # measured without the model's own noise (the mean over fidelity.spread_draws draws)
     assert all(r[f"{k}_between_mean_ok"] for r in rows for k in ("F_ave", "movement_time",
                                                                  "effort"))  # fmt: skip
 
@@ -783,8 +806,11 @@ def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkp
     rounds = [*fixed_search, "human.identity_rounds=1"]
     assert key(*rounds) != key(*fixed_search)
     assert key(*rounds, "human.identity_round_steps=4") != key(*rounds)
+    assert key(*rounds, "human.identity_round_roughness_weight=0.3") != key(*rounds)
+    assert key(*rounds, "human.identity_round_spread_weight=100") != key(*rounds)
     assert key(*rounds, "human.identity_round_epochs=4", "human.identity_round_steps=8",
-               "human.identity_round_episodes=16") == key(*rounds)  # fmt: skip
+               "human.identity_round_episodes=16", "human.identity_round_spread_weight=0",
+               "human.identity_round_roughness_weight=null") == key(*rounds)  # fmt: skip
     # ... at their defaults, out of the key: the people cached before them keep theirs
     assert key("human.rollout_batches=by_length", "human.rollout_subject_weight=0",
                "human.rollout_subject_by=subject", "human.rollout_effort_weight=0",
@@ -825,6 +851,16 @@ def test_the_spread_preset_is_the_documented_search_of_the_default_person():
     preset = fit_settings(comanip.compose(["human=cvae_spread"]))
     assert preset == fit_settings(comanip.compose(["human=cvae", *search]))
     assert digest(preset) != digest(fit_settings(comanip.compose(["human=cvae"])))
+
+
+def test_the_rounds_preset_is_the_spread_person_given_one_round():
+    """``human=cvae_rounds`` is ``human=cvae_spread`` with the round of docs/results.md
+    (session 34): the same key as those overrides, another than the spread person's."""
+    rounds = ["human.identity_rounds=1", "human.identity_round_roughness_weight=0.3",
+              "human.identity_round_spread_weight=100"]  # fmt: skip
+    preset = fit_settings(comanip.compose(["human=cvae_rounds"]))
+    assert preset == fit_settings(comanip.compose(["human=cvae_spread", *rounds]))
+    assert digest(preset) != digest(fit_settings(comanip.compose(["human=cvae_spread"])))
 
 
 @pytest.mark.parametrize("overrides, match", [

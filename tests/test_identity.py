@@ -314,10 +314,12 @@ def test_a_round_trains_the_decoder_where_the_search_left_the_people_then_search
     search = ["human.identity_steps=1", "human.identity_candidates=4",
               "human.identity_episodes=2", "human.identity_adaptive=false"]  # fmt: skip
     rounds = [*search, "human.identity_rounds=1", "human.identity_round_epochs=1",
-              "human.identity_round_steps=1", "human.identity_round_episodes=2"]  # fmt: skip
+              "human.identity_round_steps=1", "human.identity_round_episodes=2",
+              "human.identity_round_spread_weight=100"]  # fmt: skip
     model, metrics = fit_model(comanip.compose([*given, *rounds]), store, progress=False)
-    assert [(h.get("round", 0), h["step"]) for h in metrics["identity_history"]] == [(0, 0),
-                                                                                    (1, 0)]
+    # the search, the round's, and the round's again at its own spread weight
+    assert [(h.get("round", 0), h["step"], h.get("spread_weight")) for h in
+            metrics["identity_history"]] == [(0, 0, None), (1, 0, None), (1, 0, 100.0)]
     assert [h["round"] for h in metrics["rollout_history"]] == [1]  # (the fit's own: none)
     # the search alone leaves the decoder as the fit did (the test above): the round trains it
     before, after = plain.state_dict(), model.state_dict()
@@ -326,6 +328,26 @@ def test_a_round_trains_the_decoder_where_the_search_left_the_people_then_search
     assert not torch.equal(after["subjects.weight"], before["subjects.weight"])  # and searched
     # the data's normalization is the fit's: a round changes the person, not its units
     assert torch.equal(after["mean"], before["mean"]) and torch.equal(after["std"], before["std"])
+
+
+def test_a_rounds_settings_reach_its_closed_loop_and_its_searches():
+    from comanip.stages.fit_human import APART_SEED, ROUND_SEED, pulled_apart, round_config
+
+    base = ["human=cvae_spread", "human.identity_rounds=2", "human.fit_seed=7"]
+    cfg = comanip.compose([*base, "human.identity_round_roughness_weight=0.3",
+                           "human.identity_round_spread_weight=100"])  # fmt: skip
+    again = round_config(cfg, 1)
+    h = again.human
+    assert (h.rollout_epochs, h.identity_steps, h.identity_episodes) == (4, 8, 16)
+    assert h.rollout_roughness_weight == 0.3 and h.identity_spread_weight == 30
+    assert h.fit_seed == 7 + ROUND_SEED + 1
+    harder = pulled_apart(again, cfg, 1).human
+    assert harder.identity_spread_weight == 100 and harder.fit_seed == 7 + APART_SEED + 1
+    assert harder.rollout_roughness_weight == 0.3 and harder.identity_steps == 8
+    # unset, the round's closed loop keeps the fit's roughness weight
+    plain = comanip.compose(base)
+    assert round_config(plain, 0).human.rollout_roughness_weight == 1.0
+    assert cfg.human.rollout_roughness_weight == 1.0  # and the fit's own is left as it was
 
 
 def test_frozen_identity_holds_the_people_while_the_decoder_learns():

@@ -789,6 +789,15 @@ class CVAEHumanConfig:
     identity_round_epochs: int = field(default=4, metadata=KEY_UNLESS_DEFAULT)
     identity_round_steps: int = field(default=8, metadata=KEY_UNLESS_DEFAULT)
     identity_round_episodes: int = field(default=16, metadata=KEY_UNLESS_DEFAULT)
+    # ... the round's closed loop at this roughness weight (unset: ``rollout_roughness_weight``):
+    # trained where the search put the people, the decoder roughens its force under the
+    # estimator's gains at the fit's weight of 1 and smooths it below the data's at 0
+    identity_round_roughness_weight: float | None = field(default=None,
+                                                          metadata=KEY_UNLESS_DEFAULT)
+    # ... and after the round's search, as many steps again at this spread weight (0: none):
+    # the decoder trained there can place the people the harder pull asks for
+    # (docs/results.md, sessions 33-34)
+    identity_round_spread_weight: float = field(default=0.0, metadata=KEY_UNLESS_DEFAULT)
     # adaptive-gain trials added to the fixed-gain data (ours, docs/models.md): each subject of
     # the store's panel this many times per ID under ANN-only and under random multipliers
     # (the estimator's gains, which layer two acts on); 0: the fixed-gain protocol alone
@@ -859,10 +868,16 @@ class CVAEHumanConfig:
                         "identity_parking", "identity_spread_weight", "identity_rounds")
         self._only_with(self.identity_rounds > 0, "sets the rounds after the search: only with "
                         "human.identity_rounds > 0", "identity_round_epochs",
-                        "identity_round_steps", "identity_round_episodes")  # fmt: skip
+                        "identity_round_steps", "identity_round_episodes",
+                        "identity_round_roughness_weight",
+                        "identity_round_spread_weight")  # fmt: skip
         require(self.identity_candidates >= 4, "identity_candidates",
                 "must be >= 4 (the best quarter, at least two, leads the search)")  # fmt: skip
-        require(self.identity_spread_weight >= 0, "identity_spread_weight", "must be >= 0")
+        for name in ("identity_spread_weight", "identity_round_spread_weight"):
+            require(getattr(self, name) >= 0, name, "must be >= 0")
+        require(self.identity_round_roughness_weight is None
+                or self.identity_round_roughness_weight >= 0, "identity_round_roughness_weight",
+                "must be >= 0 (unset: human.rollout_roughness_weight)")  # fmt: skip
         require(self.identity_rounds >= 0, "identity_rounds", "must be >= 0 (0: off)")
         require_positive(self, "identity_round_epochs", "identity_round_steps")
         for name in ("identity_episodes", "identity_round_episodes"):

@@ -308,6 +308,12 @@ def fit_model(
                     multipliers)]  # fmt: skip
             identity_history += [{**row, "round": r + 1} for row in calibrate_identity(
                 again, model, store, train_idx, index, scratch, progress)]  # fmt: skip
+            if float(h.identity_round_spread_weight) > 0:  # then pulled harder apart
+                harder = pulled_apart(again, cfg, r)
+                identity_history += [
+                    {**row, "round": r + 1, "spread_weight": float(h.identity_round_spread_weight)}
+                    for row in calibrate_identity(harder, model, store, train_idx, index, scratch,
+                                                  progress)]  # fmt: skip
     model.eval()
     with torch.no_grad():
         v_recon, v_kl = losses(model, [seqs[i] for i in val_idx], [ids[i] for i in val_idx],
@@ -338,18 +344,30 @@ def fit_model(
 
 
 ROUND_SEED = 300  # a round's fit-seed offset (``round_config``): noise apart from the fit's
+APART_SEED = 500  # the same, for its search at ``identity_round_spread_weight``
 
 
 def round_config(cfg: DictConfig, r: int) -> DictConfig:
     """``cfg`` for round ``r`` (from 0) of ``human.identity_rounds``: its closed-loop epochs
-    and its continued search's steps and episodes, on noise of its own."""
+    and roughness weight, its continued search's steps and episodes, on noise of its own."""
     human = cfg.human.copy()
     h = cfg.human
     human.rollout_epochs = int(h.identity_round_epochs)
+    if h.identity_round_roughness_weight is not None:
+        human.rollout_roughness_weight = float(h.identity_round_roughness_weight)
     human.identity_steps = int(h.identity_round_steps)
     human.identity_episodes = int(h.identity_round_episodes)
     human.fit_seed = int(h.fit_seed) + ROUND_SEED + r
     return derive(cfg, human=human)
+
+
+def pulled_apart(again: DictConfig, cfg: DictConfig, r: int) -> DictConfig:
+    """Round ``r``'s config ``again`` for its second search: at the round's spread weight,
+    on noise of its own."""
+    human = again.human.copy()
+    human.identity_spread_weight = float(cfg.human.identity_round_spread_weight)
+    human.fit_seed = int(cfg.human.fit_seed) + APART_SEED + r
+    return derive(again, human=human)
 
 
 @contextlib.contextmanager
