@@ -136,6 +136,7 @@ def test_top_level_id_and_seed(compose_cfg):
         ("human=cvae human.identity_spread_weight=5", "human.identity_spread_weight"),
         ("human=cvae human.identity_steps=5 human.identity_spread_weight=-1",
          "human.identity_spread_weight"),
+        ("human=cvae human.identity_common_noise=true", "human.identity_common_noise"),
         ("human=cvae human.identity_rounds=1", "human.identity_rounds"),
         ("human=cvae human.identity_steps=5 human.identity_round_steps=3",
          "human.identity_round_steps"),

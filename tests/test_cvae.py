@@ -803,6 +803,8 @@ def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkp
     assert key(*fixed_search, "human.identity_latent=true") != key(*fixed_search)
     assert key(*fixed_search, "human.identity_parking=true") != key(*fixed_search)
     assert key(*fixed_search, "human.identity_spread_weight=10") != key(*fixed_search)
+    assert key(*fixed_search, "human.identity_common_noise=true") != key(*fixed_search)
+    assert key(*fixed_search, "human.identity_common_noise=false") == key(*fixed_search)
     rounds = [*fixed_search, "human.identity_rounds=1"]
     assert key(*rounds) != key(*fixed_search)
     assert key(*rounds, "human.identity_round_steps=4") != key(*rounds)

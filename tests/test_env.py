@@ -259,6 +259,39 @@ def _recorded(cfg, n: int, decisions: int, seed: int = 0) -> dict[str, torch.Ten
     return env.trace_arrays()
 
 
+def test_episodes_of_one_noise_stream_take_the_same_draws_of_the_person(tmp_path):
+    """Common random numbers (the reset input ``noise_stream``): one subject on one stream is
+    one episode; its own stream, or another subject on the same draws, is another. A later
+    reset without streams gives the started episodes their own; a stream outside the batch is
+    refused before anything changes."""
+    from comanip.artifacts.checkpoints import save_checkpoint
+    from comanip.humans.cvae import fit_settings
+    from tests.test_cvae import SUBJECTS, model
+
+    save_checkpoint(tmp_path / "h.pt", "human", model(identity=True).state_dict(),
+                    {"config": fit_settings(comanip.compose(["human=cvae"])),
+                     "subjects": SUBJECTS})  # fmt: skip
+    cfg = comanip.prepare(comanip.compose(["human=cvae", f"human.checkpoint={tmp_path / 'h.pt'}",
+                                           "agent=fixed_nom", "intent=none", "id=4"]))  # fmt: skip
+    env = comanip.make_env(cfg, batch_size=4, record=True, seed=3)
+    td = env.reset(TensorDict({"subject": torch.tensor([0, 0, 0, 1]),
+                               "noise_stream": torch.tensor([0, 0, 2, 0])}, [4]))  # fmt: skip
+    for _ in range(4):
+        td = env.step(act(td, 4))["next"]
+    F = env.trace_arrays()["F_h"]
+    assert F[0, :160].abs().max() > 0 and torch.equal(F[0], F[1])
+    assert not torch.equal(F[0], F[2]) and not torch.equal(F[0], F[3])
+    td["_reset"] = torch.tensor([[False], [True], [False], [False]])
+    env.reset(td)
+    assert env.noise_stream.tolist() == [0, 1, 2, 0]
+    ticks = env.sim["tick"].clone()
+    with pytest.raises(ValueError, match="noise_stream"):
+        env.reset(TensorDict({"noise_stream": torch.tensor([0, 0, 4, 0])}, [4]))
+    assert torch.equal(env.sim["tick"], ticks) and env.noise_stream.tolist() == [0, 1, 2, 0]
+    # without the input the person draws its own, as before (no streams kept)
+    assert comanip.make_env(cfg, batch_size=2, seed=3).noise_stream is None
+
+
 @pytest.fixture(scope="module")
 def compiled_cfg():
     # two ticks a graph: what a longer graph compiles, at a quarter of its compile time

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -282,6 +284,18 @@ def test_the_fit_calibrates_the_subjects_and_leaves_nothing_in_the_cache(small, 
         reached = means[..., IDENTITY_MEASURES.index("movement_time")]
         assert np.isfinite(means[..., done]).all() == parking and np.isfinite(reached).all()
         assert not parking or (means[..., done] >= reached).all()
+    # common random numbers: the people of a group take one draw an episode (two vectors
+    # alike then measure alike), each group its own draws
+    cfg = comanip.compose([*given, *steps])
+    human = as_panel(cfg).human
+    human.checkpoint = str(out)
+    sim_cfg = derive(cfg, human=human)
+    shared, _ = cell_means(sim_cfg, [("max", 4)], [0, 0, 1, 1], 3, 0, cfg.intent, [0, 0, 1, 1])
+    fresh, _ = cell_means(sim_cfg, [("max", 4)], [0, 0, 1, 1], 3, 0, cfg.intent)
+    assert np.array_equal(shared[0], shared[1], equal_nan=True)
+    assert np.array_equal(shared[2], shared[3], equal_nan=True)
+    assert not np.array_equal(shared[0], shared[2], equal_nan=True)
+    assert not np.array_equal(fresh[0], fresh[1], equal_nan=True)
     # matched on spread, with a latent offset per subject (the search alone, on the plain fit
     # given its zero offsets): the start measured first, then the same search on shifted
     # targets over the vectors and the offsets
@@ -348,6 +362,36 @@ def test_a_rounds_settings_reach_its_closed_loop_and_its_searches():
     plain = comanip.compose(base)
     assert round_config(plain, 0).human.rollout_roughness_weight == 1.0
     assert cfg.human.rollout_roughness_weight == 1.0  # and the fit's own is left as it was
+
+
+def test_with_common_noise_each_subjects_candidates_share_their_draws(small, plain, tmp_path,
+                                                                     monkeypatch):  # fmt: skip
+    """``human.identity_common_noise``: the search measures each subject's candidates on one
+    group of draws, and its start (one vector a subject) on a group each; off, no groups."""
+    from comanip.stages import fit_human
+    from comanip.stages.fit_human import calibrate_identity, split
+
+    given, store = small
+    seen = []
+    measured = fit_human.cell_means
+
+    def recording(*args):
+        seen.append(args[6] if len(args) > 6 else None)
+        return measured(*args)
+
+    monkeypatch.setattr(fit_human, "cell_means", recording)
+    fixed = [i for i, t in enumerate(store.trials) if t["condition"] in ("min", "nom", "max")]
+    index = {s: k for k, s in enumerate(sorted({t["subject"] for t in store.trials}))}
+    steps = ["human.identity_steps=1", "human.identity_candidates=4", "human.identity_episodes=2",
+             "human.identity_adaptive=false", "human.identity_target=spread"]  # fmt: skip
+    for common in (True, False):
+        cfg = comanip.compose([*given, *steps, f"human.identity_common_noise={common}"])
+        model = copy.deepcopy(plain)
+        calibrate_identity(cfg, model, store, split(fixed, 0.8, 0)[0], index, tmp_path,
+                           progress=False)  # fmt: skip
+    start, step, *_ = seen
+    assert start == list(range(6)) and step == [k // 4 for k in range(24)]
+    assert seen[2:] == [None, None]
 
 
 def test_frozen_identity_holds_the_people_while_the_decoder_learns():

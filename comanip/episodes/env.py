@@ -167,6 +167,7 @@ class CoManipEnv(EnvBase):
         self._make_specs()
         self._allocate()
         self._laid_out = False  # has a decision run (see _decide)
+        self.noise_stream = None  # each episode's stream of the person's draws (``_streams``)
 
     def _prepare_compile(self, cfg: DictConfig) -> None:
         """A compiled tick hands the person its draws; Inductor's kernels go to the cache dir
@@ -262,6 +263,7 @@ class CoManipEnv(EnvBase):
         if tensordict is not None and "_reset" in tensordict:
             mask = tensordict["_reset"].reshape(self.n).clone()
         subject, fitts_id, G_fixed, x0 = self._episode_inputs(tensordict, mask)
+        self._streams(tensordict, mask)  # (checked before any state changes)
         G_H0 = torch.where(
             torch.isnan(G_fixed), torch.full_like(G_fixed, self.cfg.plant.G_nom), G_fixed
         )
@@ -285,7 +287,8 @@ class CoManipEnv(EnvBase):
     def _episode_inputs(self, tensordict: TensorDictBase | None, mask: torch.Tensor):
         """The reset inputs of the starting episodes: ``subject`` (default: drawn), ``fitts_id``
         (default: cfg.id), ``G_fixed`` (default NaN: the adaptive schedule) and ``x0``, where
-        the cart starts at rest (default 0: the start of the reach)."""
+        the cart starts at rest (default 0: the start of the reach); ``noise_stream`` is read
+        by ``_streams``."""
         n, m = self.n, int(mask.sum())
 
         def pick(key: str, default: torch.Tensor) -> torch.Tensor:
@@ -361,14 +364,33 @@ class CoManipEnv(EnvBase):
         store(self.sim, sim)
         return self._output(-cost, mask_done=sim["done"], P=P, J=J)
 
+    def _streams(self, tensordict: TensorDictBase | None, mask: torch.Tensor) -> None:
+        """The reset input ``noise_stream`` of the starting episodes: episodes of one stream take
+        the same draws of the person each tick (common random numbers, on which the identity
+        search compares its candidates); an episode started without one has its own again."""
+        given = tensordict is not None and "noise_stream" in tensordict
+        if not given and self.noise_stream is None:
+            return
+        if self.noise_dims < 1:
+            raise ValueError(f"noise_stream: the person {type(self.human).__name__} takes no "
+                             "up-front draws (no noise_dims, comanip.humans.base)")  # fmt: skip
+        own = torch.arange(self.n)
+        stream = tensordict["noise_stream"].reshape(self.n)[mask].long() if given else own[mask]
+        if stream.numel() and (int(stream.min()) < 0 or int(stream.max()) >= self.n):
+            raise ValueError(f"noise_stream must be in [0, {self.n}): one of this env's episodes")
+        if self.noise_stream is None:
+            self.noise_stream = own
+        self.noise_stream[mask] = stream
+
     def _draws(self, ticks: int | None = None) -> torch.Tensor | None:
-        """A compiled tick's person draws from here, ``[noise_dims, N]`` a tick (``[ticks, ...]``
-        for several): Dynamo cannot trace a draw from the env's generator. None: eager, the
-        person draws its own."""
-        if not self.compiled:
+        """The person's draws from here, ``[noise_dims, N]`` a tick (``[ticks, ...]`` for
+        several), when the tick is compiled (Dynamo cannot trace a draw from the env's
+        generator) or episodes share streams (``_streams``). None: the person draws its own."""
+        if not self.compiled and self.noise_stream is None:
             return None
         shape = (self.noise_dims, self.n) if ticks is None else (ticks, self.noise_dims, self.n)
-        return torch.randn(shape, generator=self.rng)
+        draws = torch.randn(shape, generator=self.rng)
+        return draws if self.noise_stream is None else draws[..., self.noise_stream]
 
     def _compiled_decision(self, sim: dict, P: torch.Tensor, J: torch.Tensor) -> None:
         """The decision's ticks through the compiled graph, ``graph_ticks`` at a time."""

@@ -84,10 +84,11 @@ def run_episodes(
 ) -> Episodes:
     """Simulate ``episodes`` whole episodes in batches of at most ``batch``.
 
-    ``reset`` may give per-episode ``subject``, ``fitts_id`` and ``G_fixed`` (length
-    ``episodes``); by default the subjects cycle through the person's (all of the panel's; the
-    one C-VAE person's), the policy sets its own reset inputs (a fixed gain pins ``G_fixed``)
-    and the rest follows cfg.
+    ``reset`` may give per-episode ``subject``, ``fitts_id``, ``G_fixed``, ``x0`` and
+    ``noise_stream`` (length ``episodes``; a stream is an episode's index within its batch,
+    so episodes that share one need ``batch`` >= ``episodes``); by default the subjects
+    cycle through the person's (all of the panel's; the one C-VAE person's), the policy sets
+    its own reset inputs (a fixed gain pins ``G_fixed``) and the rest follows cfg.
     """
     batch = int(batch or cfg.eval.batch)
     policy = policy if policy is not None else make_policy(cfg)

@@ -779,6 +779,11 @@ class CVAEHumanConfig:
     # leaves the spread to how their misses add up, and the decoder can compress a cell's
     # people in one direction (docs/results.md, session 28); 0: off
     identity_spread_weight: float = field(default=0.0, metadata=KEY_UNLESS_DEFAULT)
+    # ... each subject's candidates simulated on the same draws of the person (common random
+    # numbers; the subjects on draws of their own): the search then ranks a subject's
+    # candidates by their vectors rather than by their episodes' luck, and simulates a step in
+    # one batch (docs/results.md, session 35)
+    identity_common_noise: bool = field(default=False, metadata=KEY_UNLESS_DEFAULT)
     # ... then this many rounds of: the decoder fine-tuned in closed loop with the searched
     # identities frozen (``identity_round_epochs``), and the search continued from them
     # (``identity_round_steps`` at ``identity_round_episodes``). The search alone moves the
@@ -865,7 +870,8 @@ class CVAEHumanConfig:
         self._only_with(self.identity_steps > 0, "sets the identity search: only with "
                         "human.identity_steps > 0", "identity_candidates", "identity_episodes",
                         "identity_adaptive", "identity_target", "identity_latent",
-                        "identity_parking", "identity_spread_weight", "identity_rounds")
+                        "identity_parking", "identity_spread_weight", "identity_common_noise",
+                        "identity_rounds")
         self._only_with(self.identity_rounds > 0, "sets the rounds after the search: only with "
                         "human.identity_rounds > 0", "identity_round_epochs",
                         "identity_round_steps", "identity_round_episodes",

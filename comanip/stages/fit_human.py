@@ -303,17 +303,15 @@ def fit_model(
         for r in range(int(h.identity_rounds)):  # the decoder trained where the people now are
             again = round_config(cfg, r)
             with frozen_identity(model):
-                rollout_history += [{**row, "round": r + 1} for row in finetune_closed_loop(
+                rollout_history += tagged(finetune_closed_loop(
                     again, model, store, train_idx, seqs, ids, progress, subj, rate,
-                    multipliers)]  # fmt: skip
-            identity_history += [{**row, "round": r + 1} for row in calibrate_identity(
-                again, model, store, train_idx, index, scratch, progress)]  # fmt: skip
+                    multipliers), round=r + 1)  # fmt: skip
+            identity_history += tagged(calibrate_identity(
+                again, model, store, train_idx, index, scratch, progress), round=r + 1)
             if float(h.identity_round_spread_weight) > 0:  # then pulled harder apart
-                harder = pulled_apart(again, cfg, r)
-                identity_history += [
-                    {**row, "round": r + 1, "spread_weight": float(h.identity_round_spread_weight)}
-                    for row in calibrate_identity(harder, model, store, train_idx, index, scratch,
-                                                  progress)]  # fmt: skip
+                identity_history += tagged(calibrate_identity(
+                    pulled_apart(again, cfg, r), model, store, train_idx, index, scratch,
+                    progress), round=r + 1, spread_weight=float(h.identity_round_spread_weight))
     model.eval()
     with torch.no_grad():
         v_recon, v_kl = losses(model, [seqs[i] for i in val_idx], [ids[i] for i in val_idx],
@@ -368,6 +366,11 @@ def pulled_apart(again: DictConfig, cfg: DictConfig, r: int) -> DictConfig:
     human.identity_spread_weight = float(cfg.human.identity_round_spread_weight)
     human.fit_seed = int(cfg.human.fit_seed) + APART_SEED + r
     return derive(again, human=human)
+
+
+def tagged(rows: list[dict], **tags) -> list[dict]:
+    """History ``rows`` with ``tags`` added to each (their round, its spread weight)."""
+    return [{**row, **tags} for row in rows]
 
 
 @contextlib.contextmanager
@@ -766,11 +769,14 @@ def calibrate_identity(cfg: DictConfig, model, store: TrialStore, train_idx: lis
         human = as_panel(cfg).human
         human.checkpoint = str(path)
         candidates_cfg = derive(cfg, human=human)
+        common = bool(h.identity_common_noise)
 
         def evaluate(vectors: torch.Tensor, episodes: int, step: int):
             save_candidates(cfg, model, store, vectors, path)
+            per = len(vectors) // len(index)  # a subject's candidates, in a row
+            groups = [k // per for k in range(len(vectors))] if common else None
             return cell_means(candidates_cfg, cells, list(range(len(vectors))), episodes,
-                              int(h.fit_seed) + 1000 * (step + 1), cfg.intent)  # fmt: skip
+                              int(h.fit_seed) + 1000 * (step + 1), cfg.intent, groups)  # fmt: skip
 
         start = model.identity()  # [S, subject_dim (+ latent offsets, zero)]
         if h.identity_target == "spread":  # around the model's own level, measured on the
@@ -809,13 +815,19 @@ def save_candidates(cfg: DictConfig, model, store: TrialStore, vectors: torch.Te
 
 
 def cell_means(cfg: DictConfig, cells: list[Cell], people: list, episodes: int, seed: int,
-               intent: DictConfig) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+               intent: DictConfig,
+               groups: list[int] | None = None) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """``cfg``'s person simulated as each of ``people`` (the env's subjects) ``episodes``
     times per cell (``intent``: the estimator of the adaptive cells): the means of
-    ``IDENTITY_MEASURES`` and the variances of those means, [people, cells, measures]."""
+    ``IDENTITY_MEASURES`` and the variances of those means, [people, cells, measures].
+    ``groups`` (one per person): the people of a group take the same draws, episode by
+    episode (common random numbers, in one batch); None: each its own."""
     means = np.full((len(people), len(cells), len(IDENTITY_MEASURES)), np.nan)
     variances = np.full_like(means, np.nan)
     reset = {"subject": torch.tensor([p for p in people for _ in range(episodes)])}
+    if groups is not None:
+        reset["noise_stream"] = torch.tensor([g * episodes + e for g in groups
+                                              for e in range(episodes)])  # fmt: skip
     for j, (kind, fid) in enumerate(cells):
         values = _cell_values(cfg, kind, fid, reset, seed + j, intent)
         for i in range(len(people)):
@@ -840,7 +852,9 @@ def _cell_values(cfg: DictConfig, kind: str, fitts_id: int, reset: dict, seed: i
                   else make_policy(sim_cfg))  # fmt: skip
         used = tuple(FLOORS)
     n = len(reset["subject"])
-    eps = run_episodes(sim_cfg, n, seed=seed, policy=policy, reset=reset, progress=False)
+    batch = n if "noise_stream" in reset else None  # streams are shared within a batch
+    eps = run_episodes(sim_cfg, n, seed=seed, batch=batch, policy=policy, reset=reset,
+                       progress=False)  # fmt: skip
     values = np.array([[r[k] if k in used else np.nan for k in IDENTITY_MEASURES]
                        for r in measure(sim_cfg, eps)], dtype=float)  # fmt: skip
     for k in set(TIMES) & set(used):
