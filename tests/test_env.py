@@ -259,20 +259,28 @@ def _recorded(cfg, n: int, decisions: int, seed: int = 0) -> dict[str, torch.Ten
     return env.trace_arrays()
 
 
+def _untrained_person(tmp_path):
+    """An untrained C-VAE of the default person's shape (a vector per subject), saved as a
+    checkpoint ``human.checkpoint`` can name."""
+    from comanip.artifacts.checkpoints import save_checkpoint
+    from comanip.humans.cvae import fit_settings
+    from tests.test_cvae import SUBJECTS, model
+
+    path = tmp_path / "h.pt"
+    save_checkpoint(path, "human", model(identity=True).state_dict(),
+                    {"config": fit_settings(comanip.compose(["human=cvae"])),
+                     "subjects": SUBJECTS})  # fmt: skip
+    return path
+
+
 def test_episodes_of_one_noise_stream_take_the_same_draws_of_the_person(tmp_path):
     """Common random numbers (the reset input ``noise_stream``): one subject on one stream is
     one episode; its own stream, or another subject on the same draws, is another. A later
     reset without streams gives the started episodes their own; a stream outside the batch is
     refused before anything changes."""
-    from comanip.artifacts.checkpoints import save_checkpoint
-    from comanip.humans.cvae import fit_settings
-    from tests.test_cvae import SUBJECTS, model
-
-    save_checkpoint(tmp_path / "h.pt", "human", model(identity=True).state_dict(),
-                    {"config": fit_settings(comanip.compose(["human=cvae"])),
-                     "subjects": SUBJECTS})  # fmt: skip
-    cfg = comanip.prepare(comanip.compose(["human=cvae", f"human.checkpoint={tmp_path / 'h.pt'}",
-                                           "agent=fixed_nom", "intent=none", "id=4"]))  # fmt: skip
+    cfg = comanip.prepare(comanip.compose([
+        "human=cvae", f"human.checkpoint={_untrained_person(tmp_path)}", "agent=fixed_nom",
+        "intent=none", "id=4"]))  # fmt: skip
     env = comanip.make_env(cfg, batch_size=4, record=True, seed=3)
     td = env.reset(TensorDict({"subject": torch.tensor([0, 0, 0, 1]),
                                "noise_stream": torch.tensor([0, 0, 2, 0])}, [4]))  # fmt: skip
@@ -335,17 +343,11 @@ def test_compiled_cvae_tick_is_one_graph_that_follows_the_eager_tick(tmp_path, m
     same way) follows the graph to float rounding over several decisions."""
     import torch._dynamo as dynamo
 
-    from comanip.artifacts.checkpoints import save_checkpoint
     from comanip.episodes import env as env_module
-    from comanip.humans.cvae import fit_settings
-    from tests.test_cvae import SUBJECTS, model
 
-    save_checkpoint(tmp_path / "h.pt", "human", model(identity=True).state_dict(),
-                    {"config": fit_settings(comanip.compose(["human=cvae"])),
-                     "subjects": SUBJECTS})  # the default person's shape  # fmt: skip
     cfg = comanip.prepare(comanip.compose([
-        "human=cvae", f"human.checkpoint={tmp_path / 'h.pt'}", "agent=ann", "intent=none",
-        "env.compile=true", "env.compile_ticks=2"]))  # fmt: skip
+        "human=cvae", f"human.checkpoint={_untrained_person(tmp_path)}", "agent=ann",
+        "intent=none", "env.compile=true", "env.compile_ticks=2"]))  # fmt: skip
     dynamo.utils.counters.clear()
     compiled = _recorded(cfg, 16, 4)
     assert not dynamo.utils.counters["graph_break"]

@@ -280,16 +280,13 @@ def test_the_fit_calibrates_the_subjects_and_leaves_nothing_in_the_cache(small, 
         cfg = comanip.compose([*given, *steps, f"human.identity_parking={parking}"])
         human = as_panel(cfg).human
         human.checkpoint = str(out)
-        means, _ = cell_means(derive(cfg, human=human), [("max", 4)], [0, 1], 2, 0, cfg.intent)
+        sim_cfg = derive(cfg, human=human)
+        means, _ = cell_means(sim_cfg, [("max", 4)], [0, 1], 2, 0, cfg.intent)
         reached = means[..., IDENTITY_MEASURES.index("movement_time")]
         assert np.isfinite(means[..., done]).all() == parking and np.isfinite(reached).all()
         assert not parking or (means[..., done] >= reached).all()
     # common random numbers: the people of a group take one draw an episode (two vectors
     # alike then measure alike), each group its own draws
-    cfg = comanip.compose([*given, *steps])
-    human = as_panel(cfg).human
-    human.checkpoint = str(out)
-    sim_cfg = derive(cfg, human=human)
     shared, _ = cell_means(sim_cfg, [("max", 4)], [0, 0, 1, 1], 3, 0, cfg.intent, [0, 0, 1, 1])
     fresh, _ = cell_means(sim_cfg, [("max", 4)], [0, 0, 1, 1], 3, 0, cfg.intent)
     assert np.array_equal(shared[0], shared[1], equal_nan=True)

@@ -769,12 +769,13 @@ def calibrate_identity(cfg: DictConfig, model, store: TrialStore, train_idx: lis
         human = as_panel(cfg).human
         human.checkpoint = str(path)
         candidates_cfg = derive(cfg, human=human)
-        common = bool(h.identity_common_noise)
 
         def evaluate(vectors: torch.Tensor, episodes: int, step: int):
             save_candidates(cfg, model, store, vectors, path)
-            per = len(vectors) // len(index)  # a subject's candidates, in a row
-            groups = [k // per for k in range(len(vectors))] if common else None
+            groups = None  # with common noise, a subject's candidates (a row of them) one group
+            if bool(h.identity_common_noise):
+                per = len(vectors) // len(index)
+                groups = [k // per for k in range(len(vectors))]
             return cell_means(candidates_cfg, cells, list(range(len(vectors))), episodes,
                               int(h.fit_seed) + 1000 * (step + 1), cfg.intent, groups)  # fmt: skip
 
