@@ -153,6 +153,11 @@ def test_top_level_id_and_seed(compose_cfg):
          "human.identity_round_spread_weight"),
         ("human=cvae human.identity_steps=5 human.identity_rounds=1 "
          "human.identity_round_spread_weight=-1", "human.identity_round_spread_weight"),
+        ("human=cvae human.restarts=1", "human.restarts"),
+        ("human=cvae human.identity_steps=5 human.restarts=1", "human.restarts"),
+        ("human=cvae_spread human.restarts=-1", "human.restarts"),
+        ("human=cvae_spread human.restart_stride=3", "human.restart_stride"),
+        ("human=cvae_spread human.restarts=1 human.restart_stride=0", "human.restart_stride"),
     ],
 )
 def test_invalid_values_fail_with_key(override, key):

@@ -810,6 +810,12 @@ def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkp
     assert key(*rounds, "human.identity_round_steps=4") != key(*rounds)
     assert key(*rounds, "human.identity_round_roughness_weight=0.3") != key(*rounds)
     assert key(*rounds, "human.identity_round_spread_weight=100") != key(*rounds)
+    # restarts: another fit; at none, out of the key, as is the stride they need
+    spread = [*fixed_search, "human.identity_spread_weight=10"]
+    assert key(*spread, "human.restarts=1") != key(*spread)
+    assert key(*spread, "human.restarts=1", "human.restart_stride=3") != key(*spread,
+                                                                              "human.restarts=1")
+    assert key(*spread, "human.restarts=0", "human.restart_stride=1000") == key(*spread)
     assert key(*rounds, "human.identity_round_epochs=4", "human.identity_round_steps=8",
                "human.identity_round_episodes=16", "human.identity_round_spread_weight=0",
                "human.identity_round_roughness_weight=null") == key(*rounds)  # fmt: skip

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -339,6 +340,53 @@ def test_a_round_trains_the_decoder_where_the_search_left_the_people_then_search
     assert not torch.equal(after["subjects.weight"], before["subjects.weight"])  # and searched
     # the data's normalization is the fit's: a round changes the person, not its units
     assert torch.equal(after["mean"], before["mean"]) and torch.equal(after["std"], before["std"])
+
+
+def test_restarts_keep_the_fit_whose_search_left_the_spread_nearest_the_panels(small, tmp_path):
+    from comanip.artifacts.checkpoints import load_checkpoint
+    from comanip.stages.fit_human import cached_metrics, restart_gap
+    from comanip.stages.resolve import prepare
+
+    given, store = small
+    search = [*given, f"paths.cache={tmp_path}", f"data.store={store.path}",
+              "human.identity_steps=1", "human.identity_candidates=4", "human.identity_episodes=2",
+              "human.identity_adaptive=false", "human.identity_spread_weight=1"]  # fmt: skip
+    said = []
+    ready = prepare(comanip.compose([*search, "human.restarts=1", "human.restart_stride=7"]),
+                    skip=("agent",), say=said.append)  # fmt: skip
+    kept = Path(ready.human.checkpoint)
+    # each restart is the plain fit at its seed: resolving that one fits nothing more
+    plain = [Path(prepare(comanip.compose([*search, f"human.fit_seed={seed}"]), skip=("agent",),
+                          say=said.append).human.checkpoint) for seed in (0, 7)]  # fmt: skip
+    assert sum("fitting" in line for line in said) == 3  # the two restarts, then the set
+    assert sorted(tmp_path.joinpath("human").glob("*.pt")) == sorted([kept, *plain])
+    metrics = cached_metrics(kept)
+    gaps = [restart_gap(cached_metrics(p)) for p in plain]
+    rows = [(r["fit_seed"], r["spread_gap"]) for r in metrics["restarts"]]
+    assert rows == [(0, gaps[0]), (7, gaps[1])]
+    assert gaps[0] != gaps[1] and metrics["kept_restart"] == int(np.argmin(gaps))
+    state, manifest = load_checkpoint(kept, "human")
+    best, _ = load_checkpoint(plain[metrics["kept_restart"]], "human")
+    assert all(torch.equal(v, best[k]) for k, v in state.items()) and state.keys() == best.keys()
+    assert manifest["kept_restart"] == metrics["kept_restart"]
+    other, _ = load_checkpoint(plain[1 - metrics["kept_restart"]], "human")
+    assert not torch.equal(other["subjects.weight"], best["subjects.weight"])  # two fits
+    # the gap is the last search's: its last steps' mean
+    history = [{"step": 0, "spread": 9.0}, {"step": 0, "spread": 4.0, "round": 1},
+               {"step": 1, "spread": 2.0, "round": 1}]  # fmt: skip
+    assert restart_gap({"identity_history": history}) == 3.0
+
+
+def test_a_restart_without_its_search_history_is_refused_and_nothing_is_written(tmp_path):
+    from comanip.artifacts.checkpoints import CheckpointError
+    from comanip.stages.fit_human import keep_restart
+
+    cfg = comanip.compose(["human=cvae_spread", "human.restarts=1"])
+    old = tmp_path / "old.pt"
+    old.with_suffix(".json").write_text('{"val_recon_rmse_N": 3.0}')  # metrics of long ago
+    with pytest.raises(CheckpointError, match="no search history"):
+        keep_restart(cfg, [old, old], tmp_path / "kept.pt")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["old.json"]
 
 
 def test_a_rounds_settings_reach_its_closed_loop_and_its_searches():

@@ -803,6 +803,13 @@ class CVAEHumanConfig:
     # the decoder trained there can place the people the harder pull asks for
     # (docs/results.md, sessions 33-34)
     identity_round_spread_weight: float = field(default=0.0, metadata=KEY_UNLESS_DEFAULT)
+    # ... and this many more fits of the whole person, restart k at fit seed ``fit_seed + k *
+    # restart_stride`` (each cached as the plain fit at that seed is), the one whose last search
+    # left the training subjects' spread nearest the panel's kept (``restart_gap``): which cells
+    # a fit misses is set by its decoder before the search starts (docs/results.md, sessions
+    # 36-37); 0: the fit alone
+    restarts: int = field(default=0, metadata=KEY_UNLESS_DEFAULT)
+    restart_stride: int = field(default=1000, metadata=KEY_UNLESS_DEFAULT)
     # adaptive-gain trials added to the fixed-gain data (ours, docs/models.md): each subject of
     # the store's panel this many times per ID under ANN-only and under random multipliers
     # (the estimator's gains, which layer two acts on); 0: the fixed-gain protocol alone
@@ -885,6 +892,13 @@ class CVAEHumanConfig:
                 or self.identity_round_roughness_weight >= 0, "identity_round_roughness_weight",
                 "must be >= 0 (unset: human.rollout_roughness_weight)")  # fmt: skip
         require(self.identity_rounds >= 0, "identity_rounds", "must be >= 0 (0: off)")
+        require(self.restarts >= 0, "restarts", "must be >= 0 (0: the fit alone)")
+        require(self.restarts == 0 or self.identity_spread_weight > 0, "restarts",
+                "keeps the fit whose search left the subjects' spread nearest the panel's: "
+                "needs human.identity_steps > 0 and human.identity_spread_weight > 0")  # fmt: skip
+        self._only_with(self.restarts > 0, "sets the restarts: only with human.restarts > 0",
+                        "restart_stride")  # fmt: skip
+        require(self.restart_stride >= 1, "restart_stride", "must be >= 1")
         require_positive(self, "identity_round_epochs", "identity_round_steps")
         for name in ("identity_episodes", "identity_round_episodes"):
             require(getattr(self, name) >= 2, name,

@@ -35,7 +35,7 @@ from comanip.agents.policies import (
     make_policy,
     reset_inputs,
 )
-from comanip.artifacts.checkpoints import load_checkpoint, save_checkpoint
+from comanip.artifacts.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
 from comanip.artifacts.store import TrialStore
 from comanip.config import CONDITIONS as FIXED
 from comanip.config import FITTS_IDS, ConfigError, derive, schema_of, validate
@@ -366,6 +366,51 @@ def pulled_apart(again: DictConfig, cfg: DictConfig, r: int) -> DictConfig:
     human.identity_spread_weight = float(cfg.human.identity_round_spread_weight)
     human.fit_seed = int(cfg.human.fit_seed) + APART_SEED + r
     return derive(again, human=human)
+
+
+RESTART_TAIL = 5  # the last search's last steps a restart is judged on: each step's draws
+
+
+def restart_config(cfg: DictConfig, k: int) -> DictConfig:
+    """Restart ``k`` (0: the fit itself) of ``human.restarts``: the whole fit at fit seed
+    ``fit_seed + k * restart_stride``, without restarts of its own, so its cache key is the
+    plain fit's at that seed (either one reuses the other)."""
+    human = cfg.human.copy()
+    human.fit_seed = int(cfg.human.fit_seed) + k * int(cfg.human.restart_stride)
+    human.restarts = 0
+    human.restart_stride = CVAEHumanConfig.restart_stride
+    return derive(cfg, human=human)
+
+
+def restart_gap(metrics: dict) -> float:
+    """A fit's spread gap (``spread_gap``: the training subjects' sd per cell against the
+    panel's, squared log ratios summed) at its last search's means, over that search's last
+    ``RESTART_TAIL`` steps: each step measures it on draws of its own."""
+    history = metrics["identity_history"]
+    phase = (history[-1].get("round", 0), history[-1].get("spread_weight"))
+    last = [h["spread"] for h in history if (h.get("round", 0), h.get("spread_weight")) == phase]
+    return float(np.mean(last[-RESTART_TAIL:]))
+
+
+def keep_restart(cfg: DictConfig, fits: list[Path], to: Path) -> dict:
+    """Of the restarts' cached fits (``fits``, restart k at index k), the one with the least
+    ``restart_gap`` written to ``to``, its metrics beside it with every restart's gap and
+    seed: a choice on the training subjects alone (the held-out panel still judges it)."""
+    rows = []
+    for k, path in enumerate(fits):
+        metrics = cached_metrics(path)
+        if not metrics.get("identity_history"):  # a fit cached before its metrics were kept
+            raise CheckpointError(f"human checkpoint {path}: no search history beside it to "
+                                  "judge the restart by; delete it to refit")  # fmt: skip
+        rows.append({"restart": k, "fit_seed": int(restart_config(cfg, k).human.fit_seed),
+                     "spread_gap": restart_gap(metrics),
+                     "val_recon_rmse_N": metrics["val_recon_rmse_N"]})  # fmt: skip
+    kept = min(rows, key=lambda r: r["spread_gap"])["restart"]
+    state, manifest = load_checkpoint(fits[kept], "human")
+    metrics = {**cached_metrics(fits[kept]), "restarts": rows, "kept_restart": kept}
+    write_json(to.with_suffix(".json"), metrics)
+    save_checkpoint(to, "human", state, {**manifest, "restarts": rows, "kept_restart": kept})
+    return metrics
 
 
 def tagged(rows: list[dict], **tags) -> list[dict]:
@@ -1254,6 +1299,10 @@ def run(cfg: DictConfig, run_dir: Path, held_cfg: DictConfig,
         f"C-VAE person: validation force RMSE {public['val_recon_rmse_N']:.2f} N, "
         f"KL {public['val_kl']:.3f} ({public['epochs_run']} epochs)"
     )
+    for r in public.get("restarts", []):  # human.restarts: which fit this is, and why
+        kept = " (kept)" if r["restart"] == public["kept_restart"] else ""
+        print(f"  restart {r['restart']}: fit seed {r['fit_seed']}, spread gap "
+              f"{r['spread_gap']:.2f}, validation RMSE {r['val_recon_rmse_N']:.2f} N{kept}")
     report = {"human_metrics": {k: v for k, v in public.items() if "history" not in k}}
     episodes = int(cfg.fidelity.episodes)
     report["fidelity"] = fidelity_report(cfg, cached, store, run_dir, episodes, trained_on=True)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import fcntl
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf, open_dict
@@ -66,8 +67,9 @@ def prepare(cfg: DictConfig, *, skip: tuple[str, ...] = (), store: bool = False,
             out.intent.checkpoint = str(_cached(out, the_store(), estimator.cache_path,
                                                 _fit_intent, "intent estimator", say))  # fmt: skip
         if fits_person:
-            out.human.checkpoint = str(_cached(out, the_store(), cvae.cache_path, _fit_human,
-                                               "C-VAE person", say))  # fmt: skip
+            out.human.checkpoint = str(_cached(out, the_store(), cvae.cache_path,
+                                               partial(_fit_human, say=say), "C-VAE person",
+                                               say))  # fmt: skip
         if out.agent.kind == "ddqn" and _wants(out.agent.checkpoint, "agent", skip):
             out.agent.checkpoint = str(resolve_agent_checkpoint(out, say=say))
     return out
@@ -144,10 +146,22 @@ def _fit_intent(cfg, store, path) -> None:
     fit_and_report(cfg, store, out_dir=None, cache_to=path)
 
 
-def _fit_human(cfg, store, path) -> None:
-    from comanip.stages.fit_human import fit_model
+def _fit_human(cfg, store, path, say=print) -> None:
+    from comanip.stages.fit_human import fit_model, keep_restart, restart_config
 
-    fit_model(cfg, store, cache_to=path)
+    restarts = int(cfg.human.restarts)
+    if restarts == 0:
+        fit_model(cfg, store, cache_to=path)
+        return
+    # each restart is the plain fit at its own seed, cached as one: nothing is fitted twice
+    configs = [restart_config(cfg, k) for k in range(restarts + 1)]
+    fits = [_cached(c, store, cvae.cache_path, _fit_human,
+                    f"C-VAE person (restart {k}, fit seed {c.human.fit_seed})", say)
+            for k, c in enumerate(configs)]  # fmt: skip
+    kept = keep_restart(cfg, fits, path)
+    gaps = ", ".join(f"{r['spread_gap']:.2f}" for r in kept["restarts"])
+    say(f"comanip: kept restart {kept['kept_restart']} of the C-VAE person (the least spread "
+        f"gap of {gaps})")
 
 
 # --------------------------------------------------------------------------- the agent
