@@ -381,11 +381,10 @@ def test_a_restart_without_its_search_history_is_refused_and_nothing_is_written(
     from comanip.artifacts.checkpoints import CheckpointError
     from comanip.stages.fit_human import keep_restart
 
-    cfg = comanip.compose(["human=cvae_spread", "human.restarts=1"])
     old = tmp_path / "old.pt"
     old.with_suffix(".json").write_text('{"val_recon_rmse_N": 3.0}')  # metrics of long ago
     with pytest.raises(CheckpointError, match="no search history"):
-        keep_restart(cfg, [old, old], tmp_path / "kept.pt")
+        keep_restart([(0, old), (1000, old)], tmp_path / "kept.pt")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["old.json"]
 
 

@@ -392,22 +392,23 @@ def restart_gap(metrics: dict) -> float:
     return float(np.mean(last[-RESTART_TAIL:]))
 
 
-def keep_restart(cfg: DictConfig, fits: list[Path], to: Path) -> dict:
-    """Of the restarts' cached fits (``fits``, restart k at index k), the one with the least
-    ``restart_gap`` written to ``to``, its metrics beside it with every restart's gap and
-    seed: a choice on the training subjects alone (the held-out panel still judges it)."""
-    rows = []
-    for k, path in enumerate(fits):
+def keep_restart(fits: list[tuple[int, Path]], to: Path) -> dict:
+    """Of the restarts' cached fits (``fits``: (fit seed, checkpoint), restart k at index k),
+    the one with the least ``restart_gap`` written to ``to``, its metrics beside it with every
+    restart's gap and seed: a choice on the training subjects alone (the held-out panel still
+    judges it)."""
+    rows, found = [], []
+    for k, (seed, path) in enumerate(fits):
         metrics = cached_metrics(path)
         if not metrics.get("identity_history"):  # a fit cached before its metrics were kept
             raise CheckpointError(f"human checkpoint {path}: no search history beside it to "
                                   "judge the restart by; delete it to refit")  # fmt: skip
-        rows.append({"restart": k, "fit_seed": int(restart_config(cfg, k).human.fit_seed),
-                     "spread_gap": restart_gap(metrics),
+        found.append(metrics)
+        rows.append({"restart": k, "fit_seed": seed, "spread_gap": restart_gap(metrics),
                      "val_recon_rmse_N": metrics["val_recon_rmse_N"]})  # fmt: skip
     kept = min(rows, key=lambda r: r["spread_gap"])["restart"]
-    state, manifest = load_checkpoint(fits[kept], "human")
-    metrics = {**cached_metrics(fits[kept]), "restarts": rows, "kept_restart": kept}
+    state, manifest = load_checkpoint(fits[kept][1], "human")
+    metrics = {**found[kept], "restarts": rows, "kept_restart": kept}
     write_json(to.with_suffix(".json"), metrics)
     save_checkpoint(to, "human", state, {**manifest, "restarts": rows, "kept_restart": kept})
     return metrics

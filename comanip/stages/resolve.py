@@ -154,11 +154,13 @@ def _fit_human(cfg, store, path, say=print) -> None:
         fit_model(cfg, store, cache_to=path)
         return
     # each restart is the plain fit at its own seed, cached as one: nothing is fitted twice
-    configs = [restart_config(cfg, k) for k in range(restarts + 1)]
-    fits = [_cached(c, store, cvae.cache_path, _fit_human,
-                    f"C-VAE person (restart {k}, fit seed {c.human.fit_seed})", say)
-            for k, c in enumerate(configs)]  # fmt: skip
-    kept = keep_restart(cfg, fits, path)
+    fits = []
+    for k in range(restarts + 1):
+        again = restart_config(cfg, k)
+        seed = int(again.human.fit_seed)
+        fits.append((seed, _cached(again, store, cvae.cache_path, _fit_human,
+                                   f"C-VAE person (restart {k}, fit seed {seed})", say)))
+    kept = keep_restart(fits, path)
     gaps = ", ".join(f"{r['spread_gap']:.2f}" for r in kept["restarts"])
     say(f"comanip: kept restart {kept['kept_restart']} of the C-VAE person (the least spread "
         f"gap of {gaps})")
