@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from comanip.sim.metrics import (
+    APPROACH_FRACTION,
     JerkMeter,
     effort,
     episode_metrics,
@@ -60,6 +61,30 @@ def test_episode_metrics_on_a_handmade_trial():
     assert m["time_to_zone"] == m["movement_time"]
     # parked: the 50th tick in the zone completes the hold, counted from the onset (tick 10)
     assert m["completion_time"] == pytest.approx((t_reach + 50 - 10) * dt)
+
+
+def test_movement_time_splits_into_transport_and_approach():
+    dt, D, W = 0.01, 0.4, 0.02
+    # as above: 0.2 m/s from tick 10; the approach begins at x = 0.36 (the last tenth)
+    v = np.concatenate([np.zeros(10), np.full(200, 0.2), np.zeros(100)])
+    x = np.cumsum(v) * dt
+    F = np.concatenate([np.zeros(10), np.full(200, 20.0), np.zeros(100)])
+    m = episode_metrics(x, v, F, D=D, W=W, dt=dt, hold_ticks=50, jerk_cutoff=10.0)
+    t_near = int(np.flatnonzero(D - x <= APPROACH_FRACTION * D)[0])
+    t_reach = int(np.flatnonzero(np.abs(x - D) <= W / 2)[0])
+    assert 10 < t_near < t_reach
+    assert m["transport_time"] == pytest.approx((t_near - 10) * dt)
+    assert m["approach_time"] == pytest.approx((t_reach - t_near) * dt)
+    assert m["transport_time"] + m["approach_time"] == pytest.approx(m["movement_time"])
+    assert m["approach_effort"] == pytest.approx(20 * 0.2 * (210 - t_near) * dt)
+    # a cart that starts inside the approach has no transport; one that never arrives, neither
+    start = episode_metrics(x[t_near:], v[t_near:], F[t_near:], D=D, W=W, dt=dt, hold_ticks=50,
+                            jerk_cutoff=10.0)  # fmt: skip
+    assert start["transport_time"] == 0.0
+    assert start["approach_time"] == pytest.approx(start["movement_time"])
+    short = episode_metrics(x[:100], v[:100], F[:100], D=D, W=W, dt=dt, hold_ticks=50,
+                            jerk_cutoff=10.0)  # fmt: skip
+    assert all(np.isnan(short[k]) for k in ("transport_time", "approach_time", "approach_effort"))
 
 
 def test_an_unparked_trial_completes_at_the_time_limit():

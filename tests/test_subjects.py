@@ -182,6 +182,12 @@ def test_a_fit_learns_a_vector_per_subject_and_reports_the_spread(tmp_path):
     rows = subject_spread(used, tmp_path / "h.pt", store, data_cells(used, store), False)
     assert len(rows) == 6 and all(r["people_sim"] == 4 for r in rows)
     assert F.reported_spreads(rows) == F.panel_spreads(used, store)  # the data's, either way
+    for r in rows:  # where the people part, beside the floor: the panel's from its trials
+        cell = [t for t in data_cells(used, store)[(r["condition"], r["id"])]]
+        for k in F.REACH_PHASES:
+            assert r[f"{k}_between_sd_data"] == F._spread(cell, k, manifest["subjects"])[0]
+            spread = r[f"{k}_between_sd_sim_mean"]  # none where the people never arrive
+            assert spread >= 0.0 if r["movement_time_between_sd_sim"] >= 0 else spread != spread
     for k in COMPARED:
         assert all(f"{k}_between_sd_sim" in r and f"{k}_within_ok" in r for r in rows)
         for r in rows:  # four people: too few to draw panels of six from
@@ -296,6 +302,28 @@ def test_the_expected_spread_is_the_mean_over_draws_of_the_sd_of_the_means():
     assert np.var(ten) < 0.2 * np.var(one)  # measured ~10x more precisely
     assert np.isnan(expected_spread(rows, "F_ave", [0], 3))
     assert np.isnan(expected_spread(rows[:2], "F_ave", [0, 1], 3))  # no whole draw
+
+
+def test_the_reach_phases_spread_is_the_models_mean_over_draws_against_the_panels(tmp_path):
+    """Where people part: per phase, the model's sd of means averaged over its draws (as the
+    floor's) beside the panel's sd of its subjects' means; drawn as a figure."""
+    from comanip.reporting.human import fig_subject_phases
+    from comanip.stages.fit_human import REACH_PHASES, _spread, phase_spreads
+
+    # the model: two draws of two episodes per person (approach means 0, 1 then 0, 2)
+    sim = [{"subject": p, **{k: float(m * (k == "approach_time")) for k in REACH_PHASES}}
+           for p in range(2) for m in [p] * 2 + [2 * p] * 2]  # fmt: skip
+    data = [{"subject": p, **{k: float(v) for k in REACH_PHASES}}
+            for p, v in ((10, 0.1), (10, 0.3), (11, 0.5), (11, 0.9))]  # fmt: skip
+    out = phase_spreads(sim, data, 2, [10, 11], 2)
+    half = 2**-0.5  # the sd of two values a and b is |a - b| / sqrt 2
+    assert out["approach_time_between_sd_sim_mean"] == pytest.approx((1 + 2) / 2 * half)
+    assert out["transport_time_between_sd_sim_mean"] == 0.0  # the model's people alike there
+    for k in REACH_PHASES:
+        assert out[f"{k}_between_sd_data"] == pytest.approx(0.5 * half)
+        assert out[f"{k}_between_sd_data"] == _spread(data, k, [10, 11])[0]
+    rows = [{"condition": c, "id": 6, "people_sim": 2, **out} for c in ("min", "nom", "max")]
+    assert fig_subject_phases(rows, REACH_PHASES, tmp_path / "f.png").stat().st_size > 10_000
 
 
 def test_with_the_models_side_averaged_a_perfect_model_meets_the_floor_more_often():

@@ -76,6 +76,24 @@ def fig_subject_spread(rows: list[dict], keys: tuple[str, ...], band: float, pat
     return save(fig, path, dpi=100)
 
 
+def fig_subject_phases(rows: list[dict], keys: tuple[str, ...], path: Path) -> Path:
+    """Per fixed-gain cell, the sd over people of their means of each phase of the reach: the
+    panel's subjects against the learned person's people (where they differ, not a floor)."""
+    fig, axes = plt.subplots(1, len(keys), figsize=(3.2 * len(keys), 3.4))
+    labels = [f"{r['condition']}\nID{r['id']}" for r in rows]
+    x = np.arange(len(rows))
+    for ax, k in zip(axes, keys, strict=True):
+        ax.bar(x - 0.2, [r[f"{k}_between_sd_data"] for r in rows], 0.4, label="panel's subjects",
+               color="0.6")  # fmt: skip
+        ax.bar(x + 0.2, [r[f"{k}_between_sd_sim_mean"] for r in rows], 0.4,
+               label=f"C-VAE's people ({rows[0]['people_sim']})", color="tab:blue")  # fmt: skip
+        ax.set_xticks(x, labels, fontsize=7)
+        ax.set_title(f"{k}: sd of people's means", fontsize=9)
+        ax.grid(alpha=0.3, axis="y")
+    axes[0].legend(fontsize=7)
+    return save(fig, path, dpi=100)
+
+
 def fig_adaptive_fidelity(rows: list[dict], floors: dict[str, float], path: Path) -> Path:
     """Under adaptive gains: the learned person's relative error against the panel's people
     per (panel, ID, controller), one panel per metric, its floor shaded."""

@@ -5,8 +5,11 @@ on the low-passed velocity, F_ave and v_ave over [t_i, t_f] (t_i: v first above 
 peak; t_f: the cart first reaches the zone), movement time t_f - t_i, overshoots (zone
 re-entries after first leaving it); from t_i, the completion time (until parked: the hold
 complete; an unparked trial counts at the time limit, and as unparked in ``success``) and the
-time to the zone (the first entry: the movement time). The env accumulates effort and jerk
-tick by tick with :class:`JerkMeter`, the same recursion as :func:`jerk` on a whole trace.
+time to the zone (the first entry: the movement time); and the movement time's two phases, the
+transport (from t_i until the cart is within the last ``APPROACH_FRACTION`` of the reach) and
+the approach (from there to the zone), with the effort from the approach on. The env
+accumulates effort and jerk tick by tick with :class:`JerkMeter`, the same recursion as
+:func:`jerk` on a whole trace.
 """
 
 from __future__ import annotations
@@ -25,6 +28,9 @@ METRICS = ("success", "effort", "jerk", "F_ave", "v_ave", "movement_time", "comp
 SCALED = ("effort_scaled", "jerk_scaled", "cost_trial", "effort_scaled_chunk",
           "jerk_scaled_chunk", "cost_chunk")  # fmt: skip
 ONSET_FRACTION = 0.02  # t_i: v first exceeds 2 % of the trial's peak velocity
+# the approach: the last tenth of the reach, where the panel's subjects differ most in time at
+# ID 6 and spend little effort doing so (docs/results.md, session 38)
+APPROACH_FRACTION = 0.1
 
 
 def lowpass_alpha(cutoff: float, dt: float) -> float:
@@ -107,6 +113,8 @@ def episode_metrics(
     inside = np.abs(x - D) <= 0.5 * W
     parked = parked_tick(inside, hold_ticks)
     limit = len(x) * dt if time_limit is None else float(time_limit)
+    near = np.flatnonzero(D - x <= APPROACH_FRACTION * D)  # (a start inside it: no transport)
+    t_n = min(max(int(near[0]), t_i), t_f) if near.size and reached else t_f
     return {
         "success": float(parked is not None),
         "effort": effort(F_h, v, dt),
@@ -117,6 +125,9 @@ def episode_metrics(
         "completion_time": (parked - t_i + 1) * dt if parked is not None else limit,
         "time_to_zone": (t_f - t_i) * dt if reached else float("nan"),
         "overshoot": float(max(entries.size - 1, 0)),
+        "transport_time": (t_n - t_i) * dt if reached else float("nan"),
+        "approach_time": (t_f - t_n) * dt if reached else float("nan"),
+        "approach_effort": effort(F_h[t_n:], v[t_n:], dt) if reached else float("nan"),
         "peak_force": float(np.max(np.abs(F_h))) if F_h.size else 0.0,
         "peak_speed": peak,
         "duration": len(x) * dt,

@@ -9,9 +9,9 @@ the run dir ``human.pt`` (also cached, where ``human.checkpoint=auto`` finds it)
 closed-loop simulations with the learned person under the three fixed gains at ID 4 and 6
 side by side with the stored trials (``fidelity.json``, ``fig_fidelity_profiles.png``,
 ``fig_fidelity_metrics.png``), their diversity across seeds, the spread between its people
-(``fig_subjects.png``), the same against a panel of other people (``panel.seed +
-fidelity.heldout_offset``) the model never saw, and the person under adaptive gains
-(:mod:`comanip.stages.fidelity`).
+(``fig_subjects.png``) and where in the reach they part (``fig_subject_phases.png``), the
+same against a panel of other people (``panel.seed + fidelity.heldout_offset``) the model
+never saw, and the person under adaptive gains (:mod:`comanip.stages.fidelity`).
 """
 
 from __future__ import annotations
@@ -60,6 +60,7 @@ from comanip.progress import Progress
 from comanip.reporting.human import (
     fig_fidelity_metrics,
     fig_fidelity_profiles,
+    fig_subject_phases,
     fig_subject_spread,
 )
 from comanip.sim.plant import make_plant
@@ -78,6 +79,9 @@ ALSO = ("v_ave", "jerk", "success")
 # subject identity: per cell, the sd over people of their means within 30 % of the panel's;
 # one person's trial-to-trial sd within a factor 3 of a subject's (the diversity floor)
 BETWEEN_BAND, WITHIN_FACTOR = 0.30, 3.0
+# where in the reach the people's movement time and effort part (comanip.sim.metrics): shown
+# beside the floor, not a floor (docs/results.md, session 38)
+REACH_PHASES = ("transport_time", "approach_time", "approach_effort")
 PANEL_DRAWS = 2000  # panels drawn from the learned person's people for ``panel_range``
 
 
@@ -1001,6 +1005,8 @@ def fidelity_report(cfg: DictConfig, checkpoint: Path, store: TrialStore, out_di
         if int(cfg.fidelity.spread_draws) > 1:
             result["subjects_floor_by_chance_mean"] = floor_by_chance(cells, int(cfg.seed), True)
     fig_subject_spread(result["subjects"], COMPARED, BETWEEN_BAND, out_dir / "fig_subjects.png")
+    fig_subject_phases(result.get("subjects_as_trained", result["subjects"]), REACH_PHASES,
+                       out_dir / "fig_subject_phases.png")  # fmt: skip
     fig_fidelity_profiles(profiles, data_profiles(store), FIXED,
                           out_dir / "fig_fidelity_profiles.png")  # fmt: skip
     fig_fidelity_metrics(result["cells"], (*COMPARED, "v_ave", "jerk", "success"),
@@ -1199,8 +1205,22 @@ def subject_spread(cfg: DictConfig, checkpoint: Path, store: TrialStore,
             row[f"{k}_between_redraw_range"] = [lo, hi]
             row[f"{k}_between_as_redrawn"] = bool(lo <= b_sim / b_data <= hi)
             row[f"{k}_within_ok"] = bool(1 / WITHIN_FACTOR <= w_sim / w_data <= WITHIN_FACTOR)
+        row.update(phase_spreads(per + more, data, n_people, subjects, per_subject))
         rows.append(row)
     return rows
+
+
+def phase_spreads(sim: list[dict], data: list[dict], n_people: int, subjects: list[int],
+                  per_person: int) -> dict:  # fmt: skip
+    """The sd over people of their means of each of ``REACH_PHASES``, simulated (the mean over
+    draws of ``per_person`` episodes each, as the floor's) and the panel's: whether the
+    people differ in the transport or in the approach, whose effort differs little."""
+    out = {}
+    for k in REACH_PHASES:
+        out[f"{k}_between_sd_sim_mean"] = expected_spread(sim, k, list(range(n_people)),
+                                                          per_person)  # fmt: skip
+        out[f"{k}_between_sd_data"] = _spread(data, k, subjects)[0]
+    return out
 
 
 def as_panel(cfg: DictConfig) -> DictConfig:
@@ -1346,6 +1366,7 @@ def run(cfg: DictConfig, run_dir: Path, held_cfg: DictConfig,
                   f"{met} of {chance['pairs']} pairs; a perfect model, so measured, meets the "
                   f"floor in all in {chance['all_within']:.0%} of draws, in "
                   f"{chance['mean_within']:.1f} on average")  # fmt: skip
+        print_phases(report["fidelity"]["subjects_as_trained"])
     print_reference(report["subjects_reference"])
     print_adaptive(report["adaptive_gains"])
     return report
@@ -1378,6 +1399,15 @@ def print_subjects(rows: list[dict], ranged: bool = True) -> None:
                  f"{'' if r[f'{k}_within_ok'] else '*'})" for k in COMPARED]  # fmt: skip
         who = f"G_{r['condition']} ID {r['id']} ({r['people_sim']} people)"
         print(f"    {who}: " + ", ".join(cells))
+
+
+def print_phases(rows: list[dict]) -> None:
+    print("  where they part: between-person sd of the means of the reach's phases, simulated vs "
+          "the panel's (transport, then the last tenth of the reach; no floor):")  # fmt: skip
+    for r in rows:
+        cells = [f"{k} {r[f'{k}_between_sd_sim_mean']:.3g} vs {r[f'{k}_between_sd_data']:.3g}"
+                 for k in REACH_PHASES]  # fmt: skip
+        print(f"    G_{r['condition']} ID {r['id']}: " + ", ".join(cells))
 
 
 def _mean_cell(row: dict, key: str) -> str:
