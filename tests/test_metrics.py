@@ -44,12 +44,19 @@ def test_effort_is_integral_of_power():
     assert effort(F, v, 0.008) == pytest.approx(10 * 0.2 * 1.0)
 
 
-def test_episode_metrics_on_a_handmade_trial():
-    dt, D, W = 0.01, 0.4, 0.02
-    # still for 10 ticks, move at 0.2 m/s for 200 ticks (0.4 m), then hold in the zone
+DT, D, W = 0.01, 0.4, 0.02
+
+
+def handmade() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x, v, F_h): still for 10 ticks, 0.2 m/s at 20 N for 200 ticks (0.4 m), then held."""
     v = np.concatenate([np.zeros(10), np.full(200, 0.2), np.zeros(100)])
-    x = np.cumsum(v) * dt
     F = np.concatenate([np.zeros(10), np.full(200, 20.0), np.zeros(100)])
+    return np.cumsum(v) * DT, v, F
+
+
+def test_episode_metrics_on_a_handmade_trial():
+    dt = DT
+    x, v, F = handmade()
     m = episode_metrics(x, v, F, D=D, W=W, dt=dt, hold_ticks=50, jerk_cutoff=10.0)
     assert m["success"] == 1.0
     t_reach = int(np.flatnonzero(np.abs(x - D) <= W / 2)[0])
@@ -64,11 +71,8 @@ def test_episode_metrics_on_a_handmade_trial():
 
 
 def test_movement_time_splits_into_transport_and_approach():
-    dt, D, W = 0.01, 0.4, 0.02
-    # as above: 0.2 m/s from tick 10; the approach begins at x = 0.36 (the last tenth)
-    v = np.concatenate([np.zeros(10), np.full(200, 0.2), np.zeros(100)])
-    x = np.cumsum(v) * dt
-    F = np.concatenate([np.zeros(10), np.full(200, 20.0), np.zeros(100)])
+    dt = DT
+    x, v, F = handmade()  # the approach begins at x = 0.36 (the last tenth)
     m = episode_metrics(x, v, F, D=D, W=W, dt=dt, hold_ticks=50, jerk_cutoff=10.0)
     t_near = int(np.flatnonzero(D - x <= APPROACH_FRACTION * D)[0])
     t_reach = int(np.flatnonzero(np.abs(x - D) <= W / 2)[0])
