@@ -35,13 +35,16 @@ AVERAGE = ["human=cvae", "human.subject_dim=0"]  # the thesis' one average perso
 SUBJECTS = list(range(6))  # the default panel's subjects, for a model with identity
 
 
-def model(seed: int = 0, zone: bool = True, identity: bool = False) -> CVAE:
+def model(seed: int = 0, zone: bool = True, identity: bool = False,
+          near_zone: bool = False) -> CVAE:  # fmt: skip
     """An untrained person of the default size; ``identity``: a 2-vector per subject (the
-    default person's shape), else one average person."""
+    default person's shape), else one average person; ``near_zone``: the vector read again
+    near the zone (``human.identity_near_zone``)."""
     torch.manual_seed(seed)
     m = CVAE(40, [8, 16], 5, 8, 32, condition_on_id=True, condition_on_gain=True,
              condition_on_zone=zone, n_subjects=len(SUBJECTS) if identity else 0,
-             subject_dim=2 if identity else 0, subject_init=1.0)  # fmt: skip
+             subject_dim=2 if identity else 0, subject_init=1.0,
+             identity_near_zone=near_zone)  # fmt: skip
     if zone:
         m.task_D.fill_(0.4)
     m.mean.copy_(torch.tensor([10.0, 0.1, 1.0, 0.2]))
@@ -195,6 +198,27 @@ def test_the_zone_condition_puts_the_zones_edge_at_one_place_for_every_id():
         assert u[0] == pytest.approx(-edge, rel=1e-5) and u[2] == pytest.approx(edge, rel=1e-5)
         assert u[1] == 0.0 and u[3] > u[2]  # far away: larger, log-compressed
     assert model(zone=False).decoder.lstm.input_size + 1 == m.decoder.lstm.input_size
+
+
+def test_the_near_zone_identity_acts_at_the_zone_and_fades_along_the_reach():
+    m = model(identity=True, near_zone=True)
+    person = m.person(torch.tensor([0, 3])).detach()
+    d2t = torch.tensor([0.0, 0.04, 0.4]).expand(2, 3)  # in the zone, last tenth, the start
+    c = m.condition(d2t, torch.tensor(6.0), torch.ones(2, 3), person)
+    plain = model(identity=True).condition(d2t, torch.tensor(6.0), torch.ones(2, 3), person)
+    assert torch.equal(c[..., : plain.shape[-1]], plain)  # the other conditions unchanged
+    near = c[..., plain.shape[-1]:]
+    assert torch.allclose(near[:, 0], person)  # in the zone: the vector itself
+    weight = near[..., 0] / person[:, None, 0]
+    assert 0.25 < float(weight[0, 1]) < 0.4 and float(weight[0, 2]) < 0.04  # fading away
+    assert m.decoder.lstm.input_size == model(identity=True).decoder.lstm.input_size + 2
+    for identity, zone in ((False, True), (True, False)):
+        with pytest.raises(ValueError, match="identity_near_zone needs"):
+            model(zone=zone, identity=identity, near_zone=True)
+    # the default person's key leaves the option out; setting it keys another model
+    assert "identity_near_zone" not in fit_settings(comanip.compose(["human=cvae"]))
+    on = fit_settings(comanip.compose(["human=cvae", "human.identity_near_zone=true"]))
+    assert on["identity_near_zone"] is True and build(on, len(SUBJECTS)).identity_near_zone
 
 
 def test_a_zone_conditioned_person_keeps_its_task_distance_through_a_checkpoint(tmp_path):

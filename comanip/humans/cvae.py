@@ -59,7 +59,12 @@ SHAPE_KEYS = (
     "condition_on_gain",
     "condition_on_zone",
     "subject_dim",
+    "identity_near_zone",
 )
+# how near the zone the near-zone copy of a subject's vector acts (``human.identity_near_zone``):
+# its weight exp(-(z / NEAR_ZONE)^2) of d2t in half zone widths z is 1/3 where the last tenth
+# of an ID 6 reach begins and under 0.04 where the reach starts
+NEAR_ZONE = 3.0
 
 
 class Encoder(nn.Module):
@@ -214,18 +219,22 @@ class CVAE(nn.Module):
                  condition_on_id: bool = True, condition_on_gain: bool = False,
                  n_subjects: int = 0, subject_dim: int = 0,
                  subject_init: float = 0.1, condition_on_zone: bool = False,
-                 subject_latent: bool = False):  # fmt: skip
+                 subject_latent: bool = False, identity_near_zone: bool = False):  # fmt: skip
         super().__init__()
         if subject_dim and n_subjects < 1:
             raise ValueError(f"subject_dim={subject_dim} needs the subjects' count, "
                              f"got {n_subjects}")  # fmt: skip
+        if identity_near_zone and not (subject_dim and condition_on_zone):
+            raise ValueError("identity_near_zone needs subject identity (subject_dim > 0) and "
+                             "condition_on_zone")  # fmt: skip
         self.window = window
         self.condition_on_id = condition_on_id
         self.condition_on_gain = condition_on_gain
         self.condition_on_zone = condition_on_zone
+        self.identity_near_zone = identity_near_zone
         self.encoder = Encoder(window, channels, kernel, latent)
         n_condition = (1 + int(condition_on_id) + int(condition_on_gain) + int(condition_on_zone)
-                       + subject_dim)  # fmt: skip
+                       + subject_dim * (1 + int(identity_near_zone)))  # fmt: skip
         if condition_on_zone:  # the task's D (set by the fit): the zone's width from the ID
             self.register_buffer("task_D", torch.ones(()))
         self.decoder = Decoder(latent, hidden, n_condition)
@@ -266,10 +275,13 @@ class CVAE(nn.Module):
         if self.condition_on_gain:
             parts.append(((gain - self.mean[2]) / self.std[2])[..., None])
         if self.condition_on_zone:
-            parts.append(self.zone(d2t, fitts_id)[..., None])
+            zone = self.zone(d2t, fitts_id)
+            parts.append(zone[..., None])
         if self.subjects is not None:
             ones = (1,) * (d2t.dim() - 1)
             parts.append(person.reshape(len(person), *ones, -1).expand(*d2t.shape, -1))
+            if self.identity_near_zone:  # the vector again, fading away from the zone
+                parts.append(parts[-1] * torch.exp(-((zone / NEAR_ZONE) ** 2))[..., None])
         return torch.cat(parts, -1)
 
     def zone(self, d2t: torch.Tensor, fitts_id: torch.Tensor) -> torch.Tensor:
@@ -588,14 +600,16 @@ def build(conf: dict, n_subjects: int = 0) -> CVAE:
                 bool(conf.get("condition_on_gain", False)), n_subjects,
                 int(conf.get("subject_dim", 0)), float(conf.get("subject_init", 0.1)),
                 bool(conf.get("condition_on_zone", False)),
-                bool(conf.get("identity_latent", False)))  # fmt: skip
+                bool(conf.get("identity_latent", False)),
+                bool(conf.get("identity_near_zone", False)))  # fmt: skip
 
 
 def load_cvae(path: str | Path, cfg: DictConfig | None = None) -> tuple[CVAE, dict]:
     state, manifest = load_checkpoint(path, "human")
     conf = manifest["config"]
     if cfg is not None:  # a fit from before these fields were in every key: their old defaults
-        check_matches("human", {"config": {"subject_dim": 0, "condition_on_zone": False, **conf}},
+        old = {"subject_dim": 0, "condition_on_zone": False, "identity_near_zone": False}
+        check_matches("human", {"config": {**old, **conf}},
                       {k: _plain(cfg.human[k]) for k in SHAPE_KEYS})  # fmt: skip
     try:
         model = build(conf, len(manifest.get("subjects", [])))
@@ -708,6 +722,9 @@ class CVAEHumanConfig:
     subject_dim: int = field(default=2, metadata=key_unless(0))
     # sd of their start: the other conditions' scale
     subject_init: float = field(default=1.0, metadata=key_unless(0.1))
+    # the vector also read a second time, weighted by nearness to the zone (ours,
+    # docs/models.md): a path by which a subject's approach can differ from its transport
+    identity_near_zone: bool = field(default=False, metadata=KEY_UNLESS_DEFAULT)
     # whom it simulates with identity: random (new people from the subjects' spread), panel
     # (the training subjects) or K (subject K alone)
     subject: str = field(default="random", metadata=USE_UNLESS_DEFAULT)
