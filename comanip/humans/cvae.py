@@ -62,8 +62,9 @@ SHAPE_KEYS = (
     "identity_near_zone",
 )
 # how near the zone the near-zone copy of a subject's vector acts (``human.identity_near_zone``):
-# its weight exp(-(z / NEAR_ZONE)^2) of d2t in half zone widths z is 1/3 where the last tenth
-# of an ID 6 reach begins and under 0.04 where the reach starts
+# its weight exp(-(u / NEAR_ZONE)^2) of the zone condition u (``CVAE.zone``: d2t in half zone
+# widths, log-compressed) is 1/3 where the last tenth of an ID 6 reach begins, under 0.04 at
+# its start
 NEAR_ZONE = 3.0
 
 
