@@ -438,6 +438,29 @@ def test_with_common_noise_each_subjects_candidates_share_their_draws(small, pla
     assert seen[2:] == [None, None]
 
 
+def test_the_search_simulates_the_vectors_as_learned_whatever_the_scale_of_their_use(
+        small, plain, tmp_path):  # fmt: skip
+    """``human.subject_scale`` is a use of the fitted person, not in its key: a search run
+    with it set finds the vectors it finds at the default, so one cached fit serves both."""
+    from comanip.humans.cvae import cache_path
+    from comanip.stages.fit_human import calibrate_identity, split
+
+    given, store = small
+    fixed = [i for i, t in enumerate(store.trials) if t["condition"] in ("min", "nom", "max")]
+    index = {s: k for k, s in enumerate(sorted({t["subject"] for t in store.trials}))}
+    steps = ["human.identity_steps=1", "human.identity_candidates=4", "human.identity_episodes=2",
+             "human.identity_adaptive=false", "human.identity_target=spread"]  # fmt: skip
+    found = {}
+    for scale in (1.0, 0.5):
+        cfg = comanip.compose([*given, *steps, f"human.subject_scale={scale}"])
+        found[scale] = (cache_path(cfg, "d"), copy.deepcopy(plain))
+        calibrate_identity(cfg, found[scale][1], store, split(fixed, 0.8, 0)[0], index,
+                           tmp_path, progress=False)  # fmt: skip
+    assert found[1.0][0] == found[0.5][0]  # the same cached fit ...
+    assert torch.equal(found[1.0][1].identity(), found[0.5][1].identity())  # ... the same fit
+    assert not torch.equal(found[1.0][1].identity(), plain.identity())  # (it did search)
+
+
 def test_frozen_identity_holds_the_people_while_the_decoder_learns():
     from comanip.humans.cvae import build, fit_settings
     from comanip.stages.fit_human import frozen_identity

@@ -816,7 +816,7 @@ def calibrate_identity(cfg: DictConfig, model, store: TrialStore, train_idx: lis
     cells, targets, scale = identity_targets(cfg, store, train_idx, index)
     with tempfile.TemporaryDirectory(prefix=".identity.", dir=scratch) as tmp:
         path = Path(tmp) / "candidates.pt"
-        human = as_panel(cfg).human
+        human = as_fitted(cfg).human
         human.checkpoint = str(path)
         candidates_cfg = derive(cfg, human=human)
 
@@ -1226,6 +1226,13 @@ def phase_spreads(sim: list[dict], data: list[dict], n_people: int, subjects: li
 def as_panel(cfg: DictConfig) -> DictConfig:
     """The learned person with identity simulated as its training subjects."""
     return OmegaConf.merge(cfg, {"human": {"subject": "panel"}})
+
+
+def as_fitted(cfg: DictConfig) -> DictConfig:
+    """``as_panel`` at the vectors as learned: what the fit's search simulates. The scale
+    (``human.subject_scale``) is a use of the fitted person, not in its key, so the fit must
+    not see it: a fit searched at another scale would be cached under the plain fit's key."""
+    return OmegaConf.merge(as_panel(cfg), {"human": {"subject_scale": 1.0}})
 
 
 def _people_count(cfg: DictConfig, checkpoint: Path) -> int:
