@@ -45,14 +45,20 @@ def compose_cfg():
 
 @pytest.fixture(scope="session")
 def intent_checkpoint(tmp_path_factory):
-    """An intent checkpoint of the Table 3.1 shape with untrained weights (for wiring tests)."""
+    """An intent checkpoint of the Table 3.1 shape with untrained, seeded weights (for wiring
+    tests): the same weights whichever test asks first, so a test that needs the gain to move
+    sees the same estimator in every run and order."""
+    import torch
+
     import comanip
     from comanip.artifacts.checkpoints import save_checkpoint
     from comanip.intent.estimator import IntentNet, fit_settings
 
     cfg = comanip.compose([])
     path = tmp_path_factory.mktemp("ckpt") / "intent.pt"
-    net = IntentNet(cfg.intent.window, list(cfg.intent.hidden), cfg.intent.leaky_slope)
+    with torch.random.fork_rng(devices=[]):  # (and the tests after it draw what they did)
+        torch.manual_seed(0)
+        net = IntentNet(cfg.intent.window, list(cfg.intent.hidden), cfg.intent.leaky_slope)
     save_checkpoint(path, "intent", net.state_dict(), {"config": fit_settings(cfg)})
     return path
 
@@ -60,7 +66,9 @@ def intent_checkpoint(tmp_path_factory):
 @pytest.fixture(scope="session")
 def person_checkpoint(tmp_path_factory):
     """``person_checkpoint(option)``: a C-VAE checkpoint of the shape of ``human=option`` with
-    untrained weights (for wiring tests), made once per option."""
+    untrained, seeded weights (for wiring tests), made once per option."""
+    import torch
+
     import comanip
     from comanip.artifacts.checkpoints import save_checkpoint
     from comanip.humans.cvae import build, fit_settings
@@ -71,7 +79,10 @@ def person_checkpoint(tmp_path_factory):
         if option not in made:
             settings = fit_settings(comanip.compose([f"human={option}"]))
             path = tmp_path_factory.mktemp("ckpt") / "human.pt"
-            save_checkpoint(path, "human", build(settings, n_subjects=6).state_dict(),
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(0)
+                model = build(settings, n_subjects=6)
+            save_checkpoint(path, "human", model.state_dict(),
                             {"config": settings, "subjects": list(range(6))})  # fmt: skip
             made[option] = path
         return made[option]

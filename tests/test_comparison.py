@@ -24,8 +24,8 @@ from comanip.reporting.sweep import paired_rows
 @pytest.fixture(scope="module")
 def agent_checkpoint(tmp_path_factory):
     cfg = comanip.compose(["agent=ddqn", "human=parametric"])
+    torch.manual_seed(0)  # the weights too, not only the statistics: the same agent in any order
     policy = make_ddqn_policy(cfg)
-    torch.manual_seed(0)
     fit_obs_norm(policy, torch.randn(64, 40))
     path = tmp_path_factory.mktemp("agent") / "final.pt"
     save_checkpoint(path, "agent", {f"policy/{k}": v for k, v in policy.state_dict().items()},

@@ -20,8 +20,8 @@ from comanip.sim.safety import make_shield
 def agent_checkpoint(tmp_path_factory):
     """A DDQN agent with random weights and fitted-looking normalizer statistics."""
     cfg = comanip.compose(["agent=ddqn", "human=parametric"])
+    torch.manual_seed(3)  # the weights too, not only the statistics: the same agent in any order
     policy = make_ddqn_policy(cfg)
-    torch.manual_seed(3)
     fit_obs_norm(policy, torch.randn(256, 40) * torch.tensor([0.2, 20.0, 0.5, 0.5] * 10))
     path = tmp_path_factory.mktemp("agent") / "final.pt"
     state = {f"policy/{k}": v for k, v in policy.state_dict().items()}
