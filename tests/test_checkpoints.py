@@ -97,6 +97,17 @@ def test_manifest_has_versions_and_hashes(tmp_path):
     assert manifest["data_hash"] == "abc"
 
 
+def test_manifest_says_which_kernels_made_it(tmp_path, monkeypatch):
+    monkeypatch.setenv("MKL_CBWR", "AVX2,STRICT")
+    monkeypatch.delenv("ONEDNN_MAX_CPU_ISA", raising=False)
+    path = save_checkpoint(tmp_path / "a.pt", "agent", STATE, {"config": {}})
+    kernels = load_checkpoint(path, "agent")[1]["kernels"]
+    assert kernels["torch_cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    assert kernels["threads"] == torch.get_num_threads() and kernels["cpu"]
+    assert kernels["settings"]["MKL_CBWR"] == "AVX2,STRICT"
+    assert "ONEDNN_MAX_CPU_ISA" not in kernels["settings"]  # only what is set
+
+
 def _cli(tmp_path, *args, env=None):
     return forked.run([*args, f"hydra.run.dir={tmp_path / 'run'}"], env=env)
 

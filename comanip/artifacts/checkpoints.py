@@ -5,15 +5,18 @@ A checkpoint is one ``torch.save`` file holding only tensors, strings and number
     {"format": "comanip-ckpt/1", "kind": "intent" | ..., "manifest": <JSON text>,
      "state": {name: tensor, ...}}
 
-The manifest carries the config of the model, the data hash, the config hash and package
-versions. Loading uses ``torch.load(weights_only=True)``, which never unpickles arbitrary
-objects, and checks the kind before anything is built from it.
+The manifest carries the config of the model, the data hash, the config hash, package
+versions and the kernels that computed it (``kernels``: a fit's last bits, and so where a
+long fit ends, depend on which ATen, MKL and oneDNN code paths ran; docs/models.md).
+Loading uses ``torch.load(weights_only=True)``, which never unpickles arbitrary objects, and
+checks the kind before anything is built from it.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import os
 import pickle
 import platform
 from importlib import metadata
@@ -41,6 +44,31 @@ def versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[pkg] = "unknown"
     return out
+
+
+# what picks the CPU code paths of torch's kernels (each one changes a fit's floats)
+KERNEL_SETTINGS = ("ATEN_CPU_CAPABILITY", "MKL_CBWR", "ONEDNN_MAX_CPU_ISA", "OMP_NUM_THREADS",
+                   "MKL_NUM_THREADS")  # fmt: skip
+
+
+def cpu_name() -> str:
+    """The CPU's model name (Linux), else what ``platform`` knows."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def kernels() -> dict:
+    """Which kernels this process runs: the CPU, the ISA torch dispatches to, its threads, and
+    the settings of :data:`KERNEL_SETTINGS` that are set."""
+    return {"cpu": cpu_name(), "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+            "threads": torch.get_num_threads(),
+            "settings": {k: os.environ[k] for k in KERNEL_SETTINGS if k in os.environ}}  # fmt: skip
 
 
 def _leaves(value: Any, name: str = ""):
@@ -75,6 +103,7 @@ def save_checkpoint(path: str | Path, kind: str, state: dict[str, Any], manifest
     records a content hash of the tensors, checked on load."""
     full = dict(manifest)
     full.setdefault("versions", versions())
+    full.setdefault("kernels", kernels())
     full["tensor_sha256"] = tensor_hash(state)
     payload = {
         "format": FORMAT,

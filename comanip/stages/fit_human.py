@@ -1310,6 +1310,16 @@ def spread_reference(spreads: dict[int, dict[str, float]], training: int, held: 
     return out
 
 
+def describe_kernels(kernels: dict | None) -> str:
+    """One line of which kernels made a checkpoint (its manifest's ``kernels``): a fit's floats
+    depend on them, so a refit on another machine may be another person (docs/models.md)."""
+    if kernels is None:
+        return "not recorded (a checkpoint from before kernels were)"
+    pinned = ", ".join(f"{k}={v}" for k, v in kernels["settings"].items()) or "none set"
+    return (f"{kernels['torch_cpu_capability']} kernels, {kernels['threads']} thread(s), "
+            f"{kernels['cpu']} ({pinned})")
+
+
 def run(cfg: DictConfig, run_dir: Path, held_cfg: DictConfig,
         reference: list[DictConfig] = ()) -> dict:  # fmt: skip
     """The report on the prepared config's person (``human.checkpoint`` a path) against its
@@ -1331,7 +1341,10 @@ def run(cfg: DictConfig, run_dir: Path, held_cfg: DictConfig,
         kept = " (kept)" if r["restart"] == public["kept_restart"] else ""
         print(f"  restart {r['restart']}: fit seed {r['fit_seed']}, spread gap "
               f"{r['spread_gap']:.2f}, validation RMSE {r['val_recon_rmse_N']:.2f} N{kept}")
-    report = {"human_metrics": {k: v for k, v in public.items() if "history" not in k}}
+    kernels = load_checkpoint(cached, "human")[1].get("kernels")  # None: fitted before it
+    print(f"  fitted with: {describe_kernels(kernels)}")
+    report = {"human_metrics": {k: v for k, v in public.items() if "history" not in k},
+              "fitted_with": kernels}  # fmt: skip
     episodes = int(cfg.fidelity.episodes)
     report["fidelity"] = fidelity_report(cfg, cached, store, run_dir, episodes, trained_on=True)
     held = int(held_cfg.panel.seed)
