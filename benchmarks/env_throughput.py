@@ -11,12 +11,12 @@ table; the README quotes it.
 from __future__ import annotations
 
 import argparse
-import platform
 import time
 
 import torch
 
 import comanip
+from comanip.artifacts.checkpoints import cpu_name
 from comanip.episodes.env import plain, store
 
 NOMINAL = 2  # index of the multiplier 1.0
@@ -59,8 +59,7 @@ def main() -> None:
     cfg = comanip.compose(["agent=fixed_nom"])
     loop = loop_rate(cfg, args.seconds)
     rows = [(n, batched_rate(cfg, n, args.seconds)) for n in args.sizes]
-    cpu = platform.processor() or platform.machine()
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {cpu}")
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {cpu_name()}")
     print("| N | ticks/s | x loop per tick |")
     print("|---:|---:|---:|")
     print(f"| loop (1 episode at a time) | {loop:,.0f} | 1.0 |")

@@ -108,6 +108,16 @@ def test_manifest_says_which_kernels_made_it(tmp_path, monkeypatch):
     assert "ONEDNN_MAX_CPU_ISA" not in kernels["settings"]  # only what is set
 
 
+def test_kernels_are_described_in_one_line():
+    from comanip.artifacts.checkpoints import describe_kernels
+
+    kernels = {"cpu": "Some CPU", "torch_cpu_capability": "AVX2", "threads": 1,
+               "settings": {"MKL_CBWR": "AVX2,STRICT"}}  # fmt: skip
+    assert describe_kernels(kernels) == "AVX2 kernels, 1 thread(s), Some CPU (MKL_CBWR=AVX2,STRICT)"
+    assert "none set" in describe_kernels({**kernels, "settings": {}})
+    assert "not recorded" in describe_kernels(None)  # a checkpoint from before the record
+
+
 def _cli(tmp_path, *args, env=None):
     return forked.run([*args, f"hydra.run.dir={tmp_path / 'run'}"], env=env)
 

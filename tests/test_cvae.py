@@ -974,13 +974,3 @@ def test_a_recorded_store_fits_its_person_with_the_defaults(tmp_path, small_stor
     assert metrics["recovery_trials"] == 0 and metrics["adaptive_trials"] == 0
     assert metrics["train_trials"] + metrics["validation_trials"] == len(fixed)
     assert Path(out.human.checkpoint) == cache_path(out, metrics["data_hash"])
-
-
-def test_the_report_says_which_kernels_fitted_the_person():
-    from comanip.stages.fit_human import describe_kernels
-
-    kernels = {"cpu": "Some CPU", "torch_cpu_capability": "AVX2", "threads": 1,
-               "settings": {"MKL_CBWR": "AVX2,STRICT"}}  # fmt: skip
-    assert describe_kernels(kernels) == "AVX2 kernels, 1 thread(s), Some CPU (MKL_CBWR=AVX2,STRICT)"
-    assert "none set" in describe_kernels({**kernels, "settings": {}})
-    assert "not recorded" in describe_kernels(None)  # a checkpoint from before the record

@@ -71,6 +71,16 @@ def kernels() -> dict:
             "settings": {k: os.environ[k] for k in KERNEL_SETTINGS if k in os.environ}}  # fmt: skip
 
 
+def describe_kernels(kernels: dict | None) -> str:
+    """One line of which kernels made a checkpoint (its manifest's ``kernels``): a fit's floats
+    depend on them, so a refit on another machine may be another person (docs/models.md)."""
+    if kernels is None:
+        return "not recorded (a checkpoint from before kernels were)"
+    pinned = ", ".join(f"{k}={v}" for k, v in kernels["settings"].items()) or "none set"
+    return (f"{kernels['torch_cpu_capability']} kernels, {kernels['threads']} thread(s), "
+            f"{kernels['cpu']} ({pinned})")
+
+
 def _leaves(value: Any, name: str = ""):
     """(name, leaf) pairs of a nested state (dicts and lists of tensors and numbers)."""
     if isinstance(value, dict):

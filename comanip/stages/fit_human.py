@@ -35,7 +35,12 @@ from comanip.agents.policies import (
     make_policy,
     reset_inputs,
 )
-from comanip.artifacts.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from comanip.artifacts.checkpoints import (
+    CheckpointError,
+    describe_kernels,
+    load_checkpoint,
+    save_checkpoint,
+)
 from comanip.artifacts.store import TrialStore
 from comanip.config import CONDITIONS as FIXED
 from comanip.config import FITTS_IDS, ConfigError, derive, schema_of, validate
@@ -1308,16 +1313,6 @@ def spread_reference(spreads: dict[int, dict[str, float]], training: int, held: 
                     "pairwise_range": [int(min(pairs)), int(max(pairs))],
                     "training_vs_rms": within_band(spreads[training], rms)})  # fmt: skip
     return out
-
-
-def describe_kernels(kernels: dict | None) -> str:
-    """One line of which kernels made a checkpoint (its manifest's ``kernels``): a fit's floats
-    depend on them, so a refit on another machine may be another person (docs/models.md)."""
-    if kernels is None:
-        return "not recorded (a checkpoint from before kernels were)"
-    pinned = ", ".join(f"{k}={v}" for k, v in kernels["settings"].items()) or "none set"
-    return (f"{kernels['torch_cpu_capability']} kernels, {kernels['threads']} thread(s), "
-            f"{kernels['cpu']} ({pinned})")
 
 
 def run(cfg: DictConfig, run_dir: Path, held_cfg: DictConfig,
