@@ -158,6 +158,8 @@ def test_top_level_id_and_seed(compose_cfg):
         ("human=cvae_spread human.restarts=-1", "human.restarts"),
         ("human=cvae_spread human.restart_stride=3", "human.restart_stride"),
         ("human=cvae_spread human.restarts=1 human.restart_stride=0", "human.restart_stride"),
+        ("human=cvae_spread human.restart_choice=floors", "human.restart_choice"),
+        ("human=cvae_spread human.restarts=1 human.restart_choice=best", "human.restart_choice"),
     ],
 )
 def test_invalid_values_fail_with_key(override, key):

@@ -848,6 +848,19 @@ def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkp
     assert key(*spread, "human.restarts=1", "human.restart_stride=3") != key(*spread,
                                                                               "human.restarts=1")
     assert key(*spread, "human.restarts=0", "human.restart_stride=1000") == key(*spread)
+    # ... kept by the training panel's floors: another choice, made on those episodes under
+    # the estimator's gains
+    floors = [*spread, "human.restarts=1", "human.restart_choice=floors",
+              f"intent.checkpoint={intent_checkpoint}"]  # fmt: skip
+    assert key(*floors) != key(*spread, "human.restarts=1")
+    assert key(*floors, f"intent.checkpoint={other}") != key(*floors)
+    assert key(*floors, f"intent.checkpoint={copy}") == key(*floors)
+    assert key(*spread, "human.restarts=1", "human.restart_choice=spread") == key(*spread,
+                                                                                  "human.restarts=1")
+    for setting in ("fidelity.episodes=30", "fidelity.adaptive_episodes=50",
+                    "fidelity.recovery_episodes=50", "seed=1"):  # fmt: skip
+        assert key(*floors, setting) != key(*floors)
+        assert key(*spread, "human.restarts=1", setting) == key(*spread, "human.restarts=1")
     assert key(*rounds, "human.identity_round_epochs=4", "human.identity_round_steps=8",
                "human.identity_round_episodes=16", "human.identity_round_spread_weight=0",
                "human.identity_round_roughness_weight=null") == key(*rounds)  # fmt: skip

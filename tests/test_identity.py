@@ -342,28 +342,49 @@ def test_a_round_trains_the_decoder_where_the_search_left_the_people_then_search
     assert torch.equal(after["mean"], before["mean"]) and torch.equal(after["std"], before["std"])
 
 
-def test_restarts_keep_the_fit_whose_search_left_the_spread_nearest_the_panels(small, tmp_path):
+FEW_EPISODES = ["fidelity.episodes=4", "fidelity.adaptive_episodes=2",
+                "fidelity.recovery_episodes=2"]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def restarted(small, tmp_path_factory):
+    """Two restarts of a small searched person in one cache, kept by their spread gap and by
+    the training panel's floors: (the search's overrides, the two kept checkpoints, what each
+    said). The restarts are fitted once, for the first; the second only judges them."""
+    from comanip.stages.resolve import prepare
+
+    given, store = small
+    cache = tmp_path_factory.mktemp("restarts")
+    search = [*given, f"paths.cache={cache}", f"data.store={store.path}", *FEW_EPISODES,
+              "human.identity_steps=1", "human.identity_candidates=4", "human.identity_episodes=2",
+              "human.identity_adaptive=false", "human.identity_spread_weight=1"]  # fmt: skip
+    kept, said = {}, {}
+    for choice in ("spread", "floors"):
+        said[choice] = []
+        ready = prepare(comanip.compose([*search, "human.restarts=1", "human.restart_stride=7",
+                                         f"human.restart_choice={choice}"]), skip=("agent",),
+                        say=said[choice].append)  # fmt: skip
+        kept[choice] = Path(ready.human.checkpoint)
+    return search, kept, said
+
+
+def test_restarts_keep_the_fit_whose_search_left_the_spread_nearest_the_panels(restarted):
     from comanip.artifacts.checkpoints import load_checkpoint
     from comanip.stages.fit_human import cached_metrics, restart_gap
     from comanip.stages.resolve import prepare
 
-    given, store = small
-    search = [*given, f"paths.cache={tmp_path}", f"data.store={store.path}",
-              "human.identity_steps=1", "human.identity_candidates=4", "human.identity_episodes=2",
-              "human.identity_adaptive=false", "human.identity_spread_weight=1"]  # fmt: skip
-    said = []
-    ready = prepare(comanip.compose([*search, "human.restarts=1", "human.restart_stride=7"]),
-                    skip=("agent",), say=said.append)  # fmt: skip
-    kept = Path(ready.human.checkpoint)
+    search, kept, said = restarted
+    kept, said = kept["spread"], said["spread"]
     # each restart is the plain fit at its seed: resolving that one fits nothing more
     plain = [Path(prepare(comanip.compose([*search, f"human.fit_seed={seed}"]), skip=("agent",),
                           say=said.append).human.checkpoint) for seed in (0, 7)]  # fmt: skip
     assert sum("fitting" in line for line in said) == 3  # the two restarts, then the set
-    assert sorted(tmp_path.joinpath("human").glob("*.pt")) == sorted([kept, *plain])
+    assert {kept, *plain} <= set(kept.parent.glob("*.pt"))
     metrics = cached_metrics(kept)
     gaps = [restart_gap(cached_metrics(p)) for p in plain]
     rows = [(r["fit_seed"], r["spread_gap"]) for r in metrics["restarts"]]
     assert rows == [(0, gaps[0]), (7, gaps[1])]
+    assert all("floors_missed" not in r for r in metrics["restarts"])  # not judged on them
     assert gaps[0] != gaps[1] and metrics["kept_restart"] == int(np.argmin(gaps))
     state, manifest = load_checkpoint(kept, "human")
     best, _ = load_checkpoint(plain[metrics["kept_restart"]], "human")
@@ -377,6 +398,72 @@ def test_restarts_keep_the_fit_whose_search_left_the_spread_nearest_the_panels(s
     assert restart_gap({"identity_history": history}) == 3.0
 
 
+def test_restarts_judged_on_the_floors_keep_the_fit_missing_fewest(restarted):
+    from comanip.artifacts.checkpoints import load_checkpoint
+    from comanip.stages.fit_human import cached_metrics
+
+    _, kept, said = restarted
+    assert kept["floors"] != kept["spread"]  # another choice, cached apart
+    metrics = cached_metrics(kept["floors"])
+    rows = metrics["restarts"]
+    assert [r["fit_seed"] for r in rows] == [0, 7]
+    # the same two fits: their gaps as the spread choice found them, nothing fitted again
+    assert [r["spread_gap"] for r in rows] == [
+        r["spread_gap"] for r in cached_metrics(kept["spread"])["restarts"]]
+    assert sum("fitting" in line for line in said["floors"]) == 1  # only the set
+    assert all(isinstance(r["floors_missed"], list) for r in rows)
+    best = min(rows, key=lambda r: (len(r["floors_missed"]), r["spread_gap"]))
+    assert metrics["kept_restart"] == best["restart"]
+    assert load_checkpoint(kept["floors"], "human")[1]["restarts"] == rows
+    assert any("judging the 2 restarts on the training panel's fidelity floors" in line
+               for line in said["floors"])  # fmt: skip
+    assert any(f"kept restart {best['restart']}" in line and "fewest training-panel floors"
+               in line for line in said["floors"])  # fmt: skip
+
+
+@pytest.mark.slow
+def test_the_training_floors_are_the_reports_training_panel_misses(small, tmp_path):
+    """What a restart is judged on is what the report finds on the training panel: the same
+    episodes, the fixed gains' floors and orderings, the adaptive gains', recovery."""
+    from comanip.stages import fidelity
+    from comanip.stages.fit_human import COMPARED, fidelity_report, fit_model, training_floors
+
+    given, store = small
+    cfg = comanip.compose([*given, f"data.store={store.path}", *FEW_EPISODES])
+    checkpoint = tmp_path / "person.pt"
+    fit_model(cfg, store, cache_to=checkpoint, progress=False)  # the plain fit, saved
+    cfg.human.checkpoint = str(checkpoint)
+    missed = training_floors(cfg, checkpoint, store, progress=False)
+    fixed = fidelity_report(cfg, checkpoint, store, tmp_path / "report", 4, progress=False)
+    adaptive = fidelity.report(cfg, progress=False)
+    expected = sum(not c[f"{k}_within_20pct"] for c in fixed["cells"] for k in COMPARED)
+    expected += sum(c["success_sim"] < 0.9 for c in fixed["cells"])
+    expected += sum(o["sim"] != o["data"] for o in fixed["orderings"].values())
+    training = [r for r in adaptive["cells"] if r["panel"] == "training"]
+    expected += sum(not r[k]["within"] for r in training for k in (*fidelity.FLOORS, "success"))
+    expected += sum(not r["within"] for r in adaptive["recovery"])
+    assert len(missed) == expected > 0  # a one-epoch person misses some: the names say which
+    assert all(isinstance(m, str) and m for m in missed)
+    cells = [f"G_{c['condition']} ID {c['id']} {k} " for c in fixed["cells"] for k in COMPARED
+             if not c[f"{k}_within_20pct"]]  # fmt: skip
+    at_fixed_gains = [m for m in missed if m.startswith("G_") and m.split(" ")[3] in COMPARED]
+    assert at_fixed_gains == [next(m for m in missed if m.startswith(c)) for c in cells]
+
+
+@pytest.mark.slow
+def test_each_restart_is_judged_on_its_own_fits_floors(restarted, small):
+    """The misses recorded for a restart are its plain fit's, judged alone."""
+    from comanip.stages.fit_human import cached_metrics, training_floors
+    from comanip.stages.resolve import prepare
+
+    search, kept, _ = restarted
+    for r in cached_metrics(kept["floors"])["restarts"]:
+        alone = prepare(comanip.compose([*search, f"human.fit_seed={r['fit_seed']}"]),
+                        skip=("agent",), say=lambda *_: None)  # fmt: skip
+        assert r["floors_missed"] == training_floors(alone, Path(alone.human.checkpoint),
+                                                     small[1], progress=False)  # fmt: skip
+
+
 def test_a_restart_without_its_search_history_is_refused_and_nothing_is_written(tmp_path):
     from comanip.artifacts.checkpoints import CheckpointError
     from comanip.stages.fit_human import keep_restart
@@ -384,7 +471,8 @@ def test_a_restart_without_its_search_history_is_refused_and_nothing_is_written(
     old = tmp_path / "old.pt"
     old.with_suffix(".json").write_text('{"val_recon_rmse_N": 3.0}')  # metrics of long ago
     with pytest.raises(CheckpointError, match="no search history"):
-        keep_restart([(0, old), (1000, old)], tmp_path / "kept.pt")
+        keep_restart(comanip.compose(["human=cvae_spread", "human.restarts=1"]), None,
+                     [(0, old), (1000, old)], tmp_path / "kept.pt")  # fmt: skip
     assert sorted(p.name for p in tmp_path.iterdir()) == ["old.json"]
 
 

@@ -49,6 +49,7 @@ ROLLOUT_GAINS = ("replay", "estimator")  # an adaptive trial's gain in the close
 ROLLOUT_BATCHES = ("by_length", "shuffled")  # how its trials are grouped into batches
 ROLLOUT_SUBJECT_BY = ("subject", "trial")  # whose level the subject term asks for
 IDENTITY_TARGETS = ("level", "spread")  # what the identity search matches a subject on
+RESTART_CHOICES = ("spread", "floors")  # which of human.restarts is kept (restart_choice)
 SHAPE_KEYS = (
     "window",
     "channels",
@@ -562,10 +563,12 @@ def fit_settings(cfg: DictConfig) -> dict:
 
 
 def under_estimator_gains(human: DictConfig) -> bool:
-    """Does the fit simulate the panel under the estimator's gains (its adaptive trials, or the
-    identity search's adaptive cells)? Then the estimator is part of what it was fitted on."""
+    """Does the fit simulate the panel under the estimator's gains (its adaptive trials, the
+    identity search's adaptive cells, or its restarts judged on the floors)? Then the estimator
+    is part of what it was fitted on."""
     searched = int(human.get("identity_steps", 0)) > 0 and bool(human.get("identity_adaptive"))
-    return int(human.get("adaptive_trials", 0)) > 0 or searched
+    judged = int(human.get("restarts", 0)) > 0 and human.get("restart_choice") == "floors"
+    return int(human.get("adaptive_trials", 0)) > 0 or searched or judged
 
 
 def cache_path(cfg: DictConfig, data_hash: str) -> Path:
@@ -580,8 +583,19 @@ def cache_path(cfg: DictConfig, data_hash: str) -> Path:
             parts["recovery"]["safety"] = shield
     if int(cfg.human.identity_steps) > 0:  # its subjects searched in simulation: on what
         parts["identity"] = {k: section_key(cfg, k) for k in ("panel", "plant", "task", "source")}
+    if int(cfg.human.restarts) > 0 and cfg.human.restart_choice == "floors":
+        parts["floors"] = floors_key(cfg)  # the restarts judged in simulation too
     key = digest(parts)
     return Path(cfg.paths.cache) / "human" / f"cvae-{key}.pt"
+
+
+def floors_key(cfg: DictConfig) -> dict:
+    """What decides the restarts' training-panel floors besides the fits and the estimator's
+    gains (``adaptive_key``): how many episodes, on which seed, with which plant and task."""
+    fidelity = {k: int(cfg.fidelity[k]) for k in ("episodes", "adaptive_episodes",
+                                                  "recovery_episodes")}  # fmt: skip
+    return {"fidelity": fidelity, "seed": int(cfg.seed),
+            **{k: section_key(cfg, k) for k in ("plant", "task", "source")}}
 
 
 def adaptive_key(cfg: DictConfig) -> dict:
@@ -828,6 +842,11 @@ class CVAEHumanConfig:
     # 36-37); 0: the fit alone
     restarts: int = field(default=0, metadata=KEY_UNLESS_DEFAULT)
     restart_stride: int = field(default=1000, metadata=KEY_UNLESS_DEFAULT)
+    # ... which restart is kept: ``spread``, the least gap alone; ``floors``, first those that
+    # meet the fidelity floors on the training panel (fixed gains, adaptive gains, recovery:
+    # ``training_floors``, the report's training-panel part), then the least gap; the gap
+    # does not see those floors (docs/results.md, session 43)
+    restart_choice: str = field(default="spread", metadata=KEY_UNLESS_DEFAULT)
     # adaptive-gain trials added to the fixed-gain data (ours, docs/models.md): each subject of
     # the store's panel this many times per ID under ANN-only and under random multipliers
     # (the estimator's gains, which layer two acts on); 0: the fixed-gain protocol alone
@@ -915,7 +934,9 @@ class CVAEHumanConfig:
                 "keeps the fit whose search left the subjects' spread nearest the panel's: "
                 "needs human.identity_steps > 0 and human.identity_spread_weight > 0")  # fmt: skip
         self._only_with(self.restarts > 0, "sets the restarts: only with human.restarts > 0",
-                        "restart_stride")  # fmt: skip
+                        "restart_stride", "restart_choice")  # fmt: skip
+        require(self.restart_choice in RESTART_CHOICES, "restart_choice",
+                f"must be one of {', '.join(RESTART_CHOICES)}")  # fmt: skip
         require(self.restart_stride >= 1, "restart_stride", "must be >= 1")
         require_positive(self, "identity_round_epochs", "identity_round_steps")
         for name in ("identity_episodes", "identity_round_episodes"):

@@ -73,7 +73,12 @@ from comanip.sim.safety import make_shield
 from comanip.sim.schedule import make_schedule
 from comanip.sim.task import zone_width
 from comanip.stages.collect import panel_config
-from comanip.stages.fidelity import FLOORS, RECOVERY_LIMIT
+from comanip.stages.fidelity import (
+    FLOORS,
+    RECOVERY_LIMIT,
+    recovery,
+    under_adaptive_gains,
+)
 from comanip.stages.fidelity import report as adaptive_report
 from comanip.stages.identity import calibrate, spread_targets
 from comanip.utils import EarlyStopping, seed_everything, write_json
@@ -84,6 +89,7 @@ ALSO = ("v_ave", "jerk", "success")
 # subject identity: per cell, the sd over people of their means within 30 % of the panel's;
 # one person's trial-to-trial sd within a factor 3 of a subject's (the diversity floor)
 BETWEEN_BAND, WITHIN_FACTOR = 0.30, 3.0
+FIXED_SUCCESS_MIN = 0.9  # the share of a fixed-gain cell's episodes the learned person parks in
 # where in the reach the people's movement time and effort part (comanip.sim.metrics): shown
 # beside the floor, not a floor (docs/results.md, session 38)
 REACH_PHASES = ("transport_time", "approach_time", "approach_effort")
@@ -388,6 +394,7 @@ def restart_config(cfg: DictConfig, k: int) -> DictConfig:
     human.fit_seed = int(cfg.human.fit_seed) + k * int(cfg.human.restart_stride)
     human.restarts = 0
     human.restart_stride = CVAEHumanConfig.restart_stride
+    human.restart_choice = CVAEHumanConfig.restart_choice
     return derive(cfg, human=human)
 
 
@@ -401,11 +408,46 @@ def restart_gap(metrics: dict) -> float:
     return float(np.mean(last[-RESTART_TAIL:]))
 
 
-def keep_restart(fits: list[tuple[int, Path]], to: Path) -> dict:
+def training_floors(cfg: DictConfig, checkpoint: Path, store: TrialStore,
+                    progress: bool = True) -> list[str]:  # fmt: skip
+    """The fidelity floors ``checkpoint``'s person misses on the training panel (``store``'s
+    people), each named: the report's training-panel part, on its episodes and seed: the fixed
+    gains (F_ave, movement time, effort within 20 %; parks in ``FIXED_SUCCESS_MIN``; the
+    orderings), the adaptive gains, recovery. The held-out panel is not simulated: it judges."""
+    human = cfg.human.copy()
+    human.checkpoint = str(checkpoint)
+    cfg = derive(cfg, human=human)
+    data = data_cells(cfg, store)
+    sims = {(gain, fid): simulate(cfg, checkpoint, gain, fid, int(cfg.fidelity.episodes),
+                                  int(cfg.seed))[1] for gain, fid in data}  # fmt: skip
+    fixed = compare(sims, data)
+    missed = []
+    for c in fixed["cells"]:
+        cell = f"G_{c['condition']} ID {c['id']}"
+        missed += [f"{cell} {k} {c[f'{k}_rel_error']:+.0%}" for k in COMPARED
+                   if not c[f"{k}_within_20pct"]]  # fmt: skip
+        if c["success_sim"] < FIXED_SUCCESS_MIN:
+            missed.append(f"{cell} success {c['success_sim']:.2f}")
+    missed += [name for name, o in fixed["orderings"].items() if o["sim"] != o["data"]]
+    panel = {"training": int(cfg.panel.seed)}
+    for r in under_adaptive_gains(cfg, panel, int(cfg.fidelity.adaptive_episodes), progress):
+        missed += [f"ID {r['id']} {r['controller']} {k} {r[k]['rel_error']:+.0%}" for k in FLOORS
+                   if not r[k]["within"]]  # fmt: skip
+        if not r["success"]["within"]:
+            missed.append(f"ID {r['id']} {r['controller']} success "
+                          f"{100 * r['success']['gap_points']:+.0f} points")  # fmt: skip
+    missed += [f"recovery ID {r['id']} {r['start']} {r['parked']:.0%}"
+               for r in recovery(cfg, int(cfg.fidelity.recovery_episodes)) if not r["within"]]
+    return missed
+
+
+def keep_restart(cfg: DictConfig, store: TrialStore, fits: list[tuple[int, Path]], to: Path,
+                 progress: bool = True) -> dict:  # fmt: skip
     """Of the restarts' cached fits (``fits``: (fit seed, checkpoint), restart k at index k),
-    the one with the least ``restart_gap`` written to ``to``, its metrics beside it with every
-    restart's gap and seed: a choice on the training subjects alone (the held-out panel still
-    judges it)."""
+    the one ``human.restart_choice`` keeps written to ``to``, its metrics beside it with every
+    restart's gap, seed (and floors missed): the least ``restart_gap``, of those that miss the
+    fewest ``training_floors`` with ``floors``. A choice on the training panel alone: the
+    held-out one still judges it."""
     rows, found = [], []
     for k, (seed, path) in enumerate(fits):
         metrics = cached_metrics(path)
@@ -415,7 +457,13 @@ def keep_restart(fits: list[tuple[int, Path]], to: Path) -> dict:
         found.append(metrics)
         rows.append({"restart": k, "fit_seed": seed, "spread_gap": restart_gap(metrics),
                      "val_recon_rmse_N": metrics["val_recon_rmse_N"]})  # fmt: skip
-    kept = min(rows, key=lambda r: r["spread_gap"])["restart"]
+    by_floors = cfg.human.restart_choice == "floors"
+    if by_floors:  # every restart simulated before anything is written
+        for row, (_, path) in zip(rows, fits, strict=True):
+            row["floors_missed"] = training_floors(restart_config(cfg, row["restart"]), path,
+                                                   store, progress)  # fmt: skip
+    kept = min(rows, key=lambda r: (len(r["floors_missed"]) if by_floors else 0,
+                                    r["spread_gap"]))["restart"]  # fmt: skip
     state, manifest = load_checkpoint(fits[kept][1], "human")
     metrics = {**found[kept], "restarts": rows, "kept_restart": kept}
     write_json(to.with_suffix(".json"), metrics)
@@ -1334,8 +1382,13 @@ def run(cfg: DictConfig, run_dir: Path, held_cfg: DictConfig,
     )
     for r in public.get("restarts", []):  # human.restarts: which fit this is, and why
         kept = " (kept)" if r["restart"] == public["kept_restart"] else ""
+        floors = ""
+        if "floors_missed" in r:  # human.restart_choice=floors
+            floors = f", training-panel floors missed {len(r['floors_missed'])}" + (
+                f" ({'; '.join(r['floors_missed'])})" if r["floors_missed"] else "")
         print(f"  restart {r['restart']}: fit seed {r['fit_seed']}, spread gap "
-              f"{r['spread_gap']:.2f}, validation RMSE {r['val_recon_rmse_N']:.2f} N{kept}")
+              f"{r['spread_gap']:.2f}, validation RMSE {r['val_recon_rmse_N']:.2f} N"
+              f"{floors}{kept}")  # fmt: skip
     kernels = load_checkpoint(cached, "human")[1].get("kernels")  # None: fitted before it
     print(f"  fitted with: {describe_kernels(kernels)}")
     report = {"human_metrics": {k: v for k, v in public.items() if "history" not in k},
