@@ -858,7 +858,8 @@ def test_the_learned_persons_key_holds_its_adaptive_data(tmp_path, intent_checkp
     assert key(*spread, "human.restarts=1", "human.restart_choice=spread") == key(*spread,
                                                                                   "human.restarts=1")
     for setting in ("fidelity.episodes=30", "fidelity.adaptive_episodes=50",
-                    "fidelity.recovery_episodes=50", "seed=1"):  # fmt: skip
+                    "fidelity.recovery_episodes=50", "seed=1", "human.subject_scale=0.9",
+                    "faults.force_noise=0.5"):  # fmt: skip
         assert key(*floors, setting) != key(*floors)
         assert key(*spread, "human.restarts=1", setting) == key(*spread, "human.restarts=1")
     assert key(*rounds, "human.identity_round_epochs=4", "human.identity_round_steps=8",

@@ -591,11 +591,13 @@ def cache_path(cfg: DictConfig, data_hash: str) -> Path:
 
 def floors_key(cfg: DictConfig) -> dict:
     """What decides the restarts' training-panel floors besides the fits and the estimator's
-    gains (``adaptive_key``): how many episodes, on which seed, with which plant and task."""
+    gains (``adaptive_key``): how many episodes, on which seed, with which plant, task and
+    faults, and how the person is used there (its scale, its subjects: the floors are judged
+    as the person will be simulated)."""
     fidelity = {k: int(cfg.fidelity[k]) for k in ("episodes", "adaptive_episodes",
                                                   "recovery_episodes")}  # fmt: skip
-    return {"fidelity": fidelity, "seed": int(cfg.seed),
-            **{k: section_key(cfg, k) for k in ("plant", "task", "source")}}
+    return {"fidelity": fidelity, "seed": int(cfg.seed), "use": section_key(cfg, "human", ("use",)),
+            **{k: section_key(cfg, k) for k in ("plant", "task", "source", "faults")}}
 
 
 def adaptive_key(cfg: DictConfig) -> dict:

@@ -417,9 +417,25 @@ def training_floors(cfg: DictConfig, checkpoint: Path, store: TrialStore,
     human = cfg.human.copy()
     human.checkpoint = str(checkpoint)
     cfg = derive(cfg, human=human)
+    missed = fixed_gain_misses(cfg, checkpoint, store, progress)
+    panel = {"training": int(cfg.panel.seed)}
+    for r in under_adaptive_gains(cfg, panel, int(cfg.fidelity.adaptive_episodes), progress):
+        where = f"ID {r['id']} {r['controller']}"
+        missed += [f"{where} {k} {r[k]['rel_error']:+.0%}" for k in FLOORS if not r[k]["within"]]
+        if not r["success"]["within"]:
+            missed.append(f"{where} success {100 * r['success']['gap_points']:+.0f} points")
+    missed += [f"recovery ID {r['id']} {r['start']} {r['parked']:.0%}"
+               for r in recovery(cfg, int(cfg.fidelity.recovery_episodes)) if not r["within"]]
+    return missed
+
+
+def fixed_gain_misses(cfg: DictConfig, checkpoint: Path, store: TrialStore,
+                      progress: bool = True) -> list[str]:  # fmt: skip
+    """``training_floors``' fixed-gain part: each cell as ``fidelity_report`` simulates it."""
     data = data_cells(cfg, store)
-    sims = {(gain, fid): simulate(cfg, checkpoint, gain, fid, int(cfg.fidelity.episodes),
-                                  int(cfg.seed))[1] for gain, fid in data}  # fmt: skip
+    sims = {cell: simulate(cfg, checkpoint, *cell, int(cfg.fidelity.episodes), int(cfg.seed))[1]
+            for cell in Progress(sorted(data), desc="fixed-gain floors",
+                                 disable=None if progress else True, leave=False)}  # fmt: skip
     fixed = compare(sims, data)
     missed = []
     for c in fixed["cells"]:
@@ -428,17 +444,7 @@ def training_floors(cfg: DictConfig, checkpoint: Path, store: TrialStore,
                    if not c[f"{k}_within_20pct"]]  # fmt: skip
         if c["success_sim"] < FIXED_SUCCESS_MIN:
             missed.append(f"{cell} success {c['success_sim']:.2f}")
-    missed += [name for name, o in fixed["orderings"].items() if o["sim"] != o["data"]]
-    panel = {"training": int(cfg.panel.seed)}
-    for r in under_adaptive_gains(cfg, panel, int(cfg.fidelity.adaptive_episodes), progress):
-        missed += [f"ID {r['id']} {r['controller']} {k} {r[k]['rel_error']:+.0%}" for k in FLOORS
-                   if not r[k]["within"]]  # fmt: skip
-        if not r["success"]["within"]:
-            missed.append(f"ID {r['id']} {r['controller']} success "
-                          f"{100 * r['success']['gap_points']:+.0f} points")  # fmt: skip
-    missed += [f"recovery ID {r['id']} {r['start']} {r['parked']:.0%}"
-               for r in recovery(cfg, int(cfg.fidelity.recovery_episodes)) if not r["within"]]
-    return missed
+    return missed + [name for name, o in fixed["orderings"].items() if o["sim"] != o["data"]]
 
 
 def keep_restart(cfg: DictConfig, store: TrialStore, fits: list[tuple[int, Path]], to: Path,
