@@ -160,14 +160,15 @@ def _fit_human(cfg, store, path, say=print) -> None:
         seed = int(again.human.fit_seed)
         fits.append((seed, _cached(again, store, cvae.cache_path, _fit_human,
                                    f"C-VAE person (restart {k}, fit seed {seed})", say)))
-    if cfg.human.restart_choice == "floors":
+    by_floors = cfg.human.restart_choice == "floors"
+    if by_floors:
         say(f"comanip: judging the {restarts + 1} restarts on the training panel's fidelity "
             "floors")  # fmt: skip
     kept = keep_restart(cfg, store, fits, path)
     rows = kept["restarts"]
     gaps = ", ".join(f"{r['spread_gap']:.2f}" for r in rows)
     why = f"the least spread gap of {gaps}"
-    if "floors_missed" in rows[0]:
+    if by_floors:
         why = (f"of those missing the fewest training-panel floors "
                f"({', '.join(str(len(r['floors_missed'])) for r in rows)}), {why}")
     say(f"comanip: kept restart {kept['kept_restart']} of the C-VAE person ({why})")
